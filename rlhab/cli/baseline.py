@@ -1,0 +1,7 @@
+"""rlhab CLI module 'baseline' (being written)."""
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    pass

@@ -1,0 +1,39 @@
+"""`rlhab bench`: throughput benchmarks (simulator, baseline, training)."""
+
+from __future__ import annotations
+
+import json
+from typing import Optional
+
+import typer
+
+from rlhab.cli.common import console, guarded
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    @guarded
+    def bench(
+        json_: bool = typer.Option(False, "--json", help="print one JSON object"),
+        only: Optional[list[str]] = typer.Option(None, "--only", help="run just these benchmarks (sim, baseline, train)"),
+        quick: bool = typer.Option(False, "--quick", help="short timings, for a smoke run"),
+    ) -> None:
+        """Measure simulator agent-steps/s (and the other hot paths) on this machine."""
+        from rlhab.bench import run_benchmarks
+
+        result = run_benchmarks(only, quick=quick)
+        if json_:
+            typer.echo(json.dumps(result, sort_keys=True))
+            return
+        from rich.table import Table
+
+        table = Table(title="rlhab bench", show_header=True)
+        table.add_column("figure")
+        table.add_column("value", justify="right")
+        for key, value in result.items():
+            if isinstance(value, dict):
+                for k, v in value.items():
+                    table.add_row(f"{key}[{k}]", f"{v:,.0f}" if isinstance(v, float) else str(v))
+            else:
+                table.add_row(key, f"{value:,.1f}" if isinstance(value, float) else str(value))
+        console.print(table)

@@ -1,0 +1,55 @@
+"""Shared CLI plumbing: one console, the profile options, and the error boundary.
+
+Library errors (`RlhabError`) become one red line on stderr and exit status 2; Ctrl-C becomes
+exit status 130 after the command has had its chance to save.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+from typing import Any, Callable, Optional
+
+import typer
+from rich.console import Console
+
+from rlhab.errors import RlhabError
+
+console = Console()
+err_console = Console(stderr=True)
+
+ProfileOpt = typer.Option("six_agents.yaml", "--profile", "-p", help="bundled profile name or a YAML path")
+SetOpt = typer.Option(None, "--set", help="override a profile key, e.g. --set episode.steps=100 (repeatable)")
+
+
+def fail(message: str) -> None:
+    """Print one error line and exit with status 2."""
+    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    raise typer.Exit(2)
+
+
+def guarded(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Run a command body, turning user errors into one line and exit status 2."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except RlhabError as err:
+            fail(str(err))
+        except KeyboardInterrupt:
+            err_console.print("[yellow]interrupted[/]")
+            raise typer.Exit(130)
+
+    return wrapper
+
+
+def load_profile_cli(profile: str, sets: Optional[list[str]]):
+    from rlhab.profile import load_profile, parse_override
+
+    overrides = dict(parse_override(s) for s in (sets or []))
+    return load_profile(profile, overrides)
+
+
+def is_tty() -> bool:
+    return sys.stderr.isatty()

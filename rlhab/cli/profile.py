@@ -1,0 +1,30 @@
+"""`rlhab profile`: list the bundled profiles and show one resolved."""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import typer
+
+from rlhab.cli.common import ProfileOpt, SetOpt, console, guarded, load_profile_cli
+
+
+def register(app: typer.Typer) -> None:
+    group = typer.Typer(help="Mission profiles: list the bundled ones, show one with defaults filled in.", no_args_is_help=True)
+
+    @group.command("list")
+    @guarded
+    def list_() -> None:
+        """Names of the bundled profiles."""
+        from rlhab.profile import bundled_profiles
+
+        for name in bundled_profiles():
+            console.print(name)
+
+    @group.command("show")
+    @guarded
+    def show(profile: str = typer.Argument("six_agents.yaml"), set_: Optional[list[str]] = SetOpt) -> None:
+        """Print a profile as rlhab resolves it (YAML)."""
+        console.print(load_profile_cli(profile, set_).to_yaml(), highlight=False, end="")
+
+    app.add_typer(group, name="profile")

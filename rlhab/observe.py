@@ -1,0 +1,133 @@
+"""Local observations and the global state, batched, from the FORECAST wind only.
+
+Local observation of balloon i (size 6 + 3 L + 5 (N - 1), every value in [0, 1] except the
+goal distance in [0, 2]), in this order:
+
+    own (6)        altitude (band -> [0, 1]); x, y (+-R -> [0, 1], clipped); inside flag;
+                   distance to the centre / R (clipped to [0, 2]); compass bearing to the centre / 2 pi
+    wind (3 L)     per level, from the forecast column at the balloon's position and time:
+                   the level's altitude relative to the balloon (0.5 + (h_k - h) / (2 band), so 0.5
+                   is "here"); the angle between the wind's heading and the direction to the
+                   centre / pi (0: the wind blows straight home); speed / wind_speed_scale (clipped)
+    teammates (5)  per other balloon in index order: x, y (as above); distance to balloon i / 2R
+                   (clipped to [0, 1]); altitude; its distance to the centre / R (clipped to [0, 2])
+
+The paper's table also lists the shared goal (2 values), but its stated size 6 + 3 L + 5 (N - 1)
+leaves no room for it, and in the region frame the goal is always the origin: it carries no
+information, so the local observation drops it. The global state keeps it:
+
+    state = per balloon [altitude, x, y, distance, inside, bearing, wind column (3 L)]
+            + goal (0.5, 0.5) + coverage ratio N_in / N + dispersion score R_disp
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rlhab.reward import distances_km, mean_pairwise_inside_km
+from rlhab.sim import SimState, Simulator
+
+
+@dataclass(frozen=True)
+class Observed:
+    """What controllers may see, plus the team terms of the reward (computed on the way)."""
+
+    obs: np.ndarray  # [E, A, obs_size] float32
+    state: np.ndarray  # [E, state_size] float32
+    outside_data: np.ndarray  # [E, A] the forecast column was looked up past the data's edge
+    distance_km: np.ndarray  # [E, A] distance to the region centre
+    inside: np.ndarray  # [E, A] bool, distance <= R
+    coverage: np.ndarray  # [E] N_in / N
+    dispersion: np.ndarray  # [E] R_disp
+    reward: np.ndarray  # [E] team reward w_c * coverage + w_d * dispersion
+
+
+def obs_high(profile) -> np.ndarray:
+    """Upper bounds of the local observation (lower bounds are all 0)."""
+    L, N = profile.observation.levels, profile.agents
+    own = np.array([1, 1, 1, 1, 2, 1], dtype=np.float32)
+    mates = np.tile(np.array([1, 1, 1, 1, 2], dtype=np.float32), N - 1)
+    return np.concatenate([own, np.ones(3 * L, dtype=np.float32), mates])
+
+
+def state_high(profile) -> np.ndarray:
+    L, N = profile.observation.levels, profile.agents
+    per = np.concatenate([np.array([1, 1, 1, 2, 1, 1], dtype=np.float32), np.ones(3 * L, dtype=np.float32)])
+    return np.concatenate([np.tile(per, N), np.ones(4, dtype=np.float32)])
+
+
+class Observer:
+    """Builds observations for one simulator; holds only constants derived from the profile."""
+
+    def __init__(self, sim: Simulator):
+        p = sim.profile
+        self.sim = sim
+        self.R = p.region.coverage_radius_km
+        self.lo, self.hi = p.episode.altitude_km
+        self.levels_km = sim.winds.forecast.alt_km.astype(np.float32)  # [L]
+        self.L = len(self.levels_km)
+        if self.L != p.observation.levels:
+            raise ValueError("forecast must be resampled onto the observation levels")
+        self.speed_scale = p.observation.wind_speed_scale_mps
+        self.d_target = p.target_separation_km()
+        self.N = p.agents
+        self.w_cov = p.reward.coverage_weight
+        self.w_disp = p.reward.dispersion_weight
+        # teammate j of balloon i, in index order without i: [N, N - 1]
+        self.others = np.array([[j for j in range(self.N) if j != i] for i in range(self.N)], dtype=np.int64).reshape(self.N, self.N - 1)
+
+    def __call__(self, state: SimState) -> Observed:
+        x, y, h = state.x_km, state.y_km, state.alt_km
+        E, N, L, R = state.n_episodes, self.N, self.L, self.R
+        d_goal, pair = distances_km(x, y)
+        inside = d_goal <= R
+        band = self.hi - self.lo
+
+        alt_n = ((h - self.lo) / band).astype(np.float32)
+        x_n = np.clip((x / R + 1.0) / 2.0, 0.0, 1.0).astype(np.float32)
+        y_n = np.clip((y / R + 1.0) / 2.0, 0.0, 1.0).astype(np.float32)
+        dist_n = np.clip(d_goal / R, 0.0, 2.0).astype(np.float32)
+        bearing_n = ((np.arctan2(-x, -y) % (2 * np.pi)) / (2 * np.pi)).astype(np.float32)
+        inside_f = inside.astype(np.float32)
+
+        # wind column: forecast at the balloon's position and time, on the observation levels
+        lat, lon = self.sim.latlon(state)
+        uv, out_fc = self.sim.winds.forecast.column(state.time_s[:, None], lat, lon)  # [E, N, L]
+        home = (-x - 1j * y).astype(np.complex64)  # direction to the centre, as u + i v
+        home = home / np.maximum(np.abs(home), 1e-9).astype(np.float32)
+        rel = np.abs(np.angle(uv * np.conj(home)[..., None])) / np.pi  # [E, N, L]
+        rel_alt = np.clip(0.5 + (self.levels_km[None, None, :] - h[..., None].astype(np.float32)) / (2 * band), 0.0, 1.0)
+        speed = np.clip(np.abs(uv) / self.speed_scale, 0.0, 1.0)
+        wind = np.stack([rel_alt, rel.astype(np.float32), speed], axis=-1).reshape(E, N, 3 * L)
+
+        own = np.stack([alt_n, x_n, y_n, inside_f, dist_n, bearing_n], axis=-1)  # [E, N, 6]
+        if N > 1:
+            o = self.others
+            mate_d = np.clip(np.take_along_axis(pair, np.broadcast_to(o, (E, N, N - 1)), axis=-1) / (2 * R), 0.0, 1.0)
+            mates = np.stack(
+                [x_n[:, o], y_n[:, o], mate_d.astype(np.float32), alt_n[:, o], dist_n[:, o]], axis=-1
+            ).reshape(E, N, 5 * (N - 1))
+            obs = np.concatenate([own, wind, mates], axis=-1)
+        else:
+            obs = np.concatenate([own, wind], axis=-1)
+
+        mean_sep, n_in = mean_pairwise_inside_km(pair, inside)
+        dispersion = np.where(n_in >= 2, np.minimum(mean_sep / self.d_target, 1.0), 0.0)
+        per_agent = np.concatenate(
+            [np.stack([alt_n, x_n, y_n, dist_n, inside_f, bearing_n], axis=-1), wind], axis=-1
+        ).reshape(E, N * (6 + 3 * L))
+        team = np.stack([np.full(E, 0.5), np.full(E, 0.5), n_in / N, dispersion], axis=-1).astype(np.float32)
+        gstate = np.concatenate([per_agent, team], axis=-1)
+        coverage = n_in / N
+        return Observed(
+            obs=obs.astype(np.float32, copy=False),
+            state=gstate,
+            outside_data=out_fc,
+            distance_km=d_goal,
+            inside=inside,
+            coverage=coverage,
+            dispersion=dispersion,
+            reward=self.w_cov * coverage + self.w_disp * dispersion,
+        )

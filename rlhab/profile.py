@@ -1,0 +1,272 @@
+"""Mission profiles: typed, frozen, validated; one source of defaults.
+
+A profile is YAML whose keys mirror the models below. `load_profile` is the only way in: it
+finds bundled profiles by name (``six_agents.yaml``) or takes a path, applies dotted overrides
+(``--set episode.steps=100`` on the CLI, ``overrides={"episode.steps": 100}`` in Python) and
+validates everything, so a bad profile fails with one line naming the key, the value and what
+is allowed. Derived sizes (observation length, target separation) are methods, never written
+back into the profile.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal, Mapping
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from rlhab.errors import ProfileError
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+class Region(_Section):
+    """The coverage circle, centred on the team goal."""
+
+    name: str = Field("sw-us", description="named region (data box for fetch-era5 / synthetic winds)")
+    center_lat: float = Field(35.0, ge=-89.0, le=89.0, description="degrees north")
+    center_lon: float = Field(-106.6, ge=-180.0, le=360.0, description="degrees east")
+    coverage_radius_km: float = Field(150.0, gt=0.0, le=2000.0)
+    sensor_radius_km: float = Field(50.0, gt=0.0, le=2000.0)
+
+
+class Episode(_Section):
+    steps: int = Field(2880, ge=1, le=1_000_000, description="steps per episode (truncation)")
+    dt_s: float = Field(60.0, gt=0.0, le=3600.0, description="seconds per step")
+    altitude_km: tuple[float, float] = Field((15.0, 25.0), description="[min, max] flight band")
+
+    @field_validator("altitude_km")
+    @classmethod
+    def _band(cls, v: tuple[float, float]) -> tuple[float, float]:
+        lo, hi = v
+        if not (0.0 <= lo < hi <= 60.0):
+            raise ValueError("must be [min, max] with 0 <= min < max <= 60")
+        return v
+
+
+class Winds(_Section):
+    """Where winds come from: a netCDF path, ``store:<name>``, or ``embedded:<name>``."""
+
+    forecast: str = Field("embedded:sw-us-july", min_length=1, description="what agents observe")
+    truth: str = Field("embedded:sw-us-july-truth", min_length=1, description="what moves them")
+    truth_grid_km: float = Field(0.25, gt=0.0, le=2.0, description="altitude spacing the truth is resampled to")
+
+
+class Observation(_Section):
+    levels: int = Field(37, ge=2, le=200, description="wind-column altitudes, evenly spanning the band")
+    wind_speed_scale_mps: float = Field(30.0, gt=0.0, description="speed that normalises to 1 (clipped)")
+
+
+class Reward(_Section):
+    coverage_weight: float = Field(10.0, ge=0.0)
+    dispersion_weight: float = Field(3.0, ge=0.0)
+
+
+class Dynamics(_Section):
+    """SHAB-V vertical-rate distributions per action: [mean, std] in m/s (paper, NOTES §1)."""
+
+    descend_mps: tuple[float, float] = (-2.80, 0.30)
+    maintain_mps: tuple[float, float] = (0.00, 1.25)
+    ascend_mps: tuple[float, float] = (1.80, 0.14)
+
+    @field_validator("descend_mps", "maintain_mps", "ascend_mps")
+    @classmethod
+    def _std(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if v[1] < 0 or abs(v[0]) > 50:
+            raise ValueError("must be [mean, std] with |mean| <= 50 m/s and std >= 0")
+        return v
+
+
+class BaselineSection(_Section):
+    """Voronoi/Lloyd waypoints + greedy forecast-only altitude control."""
+
+    lloyd_iterations: int = Field(20, ge=0, le=1000)
+    reassign_interval_steps: int = Field(10, ge=1, description="steps between waypoint re-assignments")
+    hysteresis_deg: float = Field(15.0, ge=0.0, le=180.0, description="a new target altitude must head this much better")
+    altitude_tolerance_km: float = Field(0.15, ge=0.0, description="maintain when this close to the target altitude")
+
+
+class QMIXSection(_Section):
+    """The learner's settings; the paper's values are noted where they differ from the defaults."""
+
+    mixer: Literal["qmix", "vdn", "none"] = "qmix"
+    total_steps: int = Field(2_000_000, ge=1, description="environment steps (one step of one episode)")
+    lr: float = Field(5e-4, gt=0.0, le=1.0, description="paper: 1e-6")
+    batch_size: int = Field(128, ge=1)
+    buffer_size: int = Field(1_000_000, ge=1)
+    gamma: float = Field(0.99, ge=0.0, le=1.0)
+    epsilon_start: float = Field(1.0, ge=0.0, le=1.0)
+    epsilon_end: float = Field(0.05, ge=0.0, le=1.0)
+    epsilon_decay_steps: int = Field(2_000_000, ge=1)
+    target_update_interval: int = Field(200, ge=1, description="updates between hard target copies")
+    hidden_sizes: tuple[int, ...] = Field((256, 256, 256, 256), min_length=1)
+    mixer_embed_dim: int = Field(64, ge=1)
+    num_envs: int = Field(64, ge=1, description="episodes simulated in parallel")
+    updates_per_step: float = Field(0.25, gt=0.0, description="gradient updates per batched env step")
+    grad_clip: float = Field(10.0, gt=0.0)
+    learning_starts: int = Field(10_000, ge=0)
+    eval_interval_steps: int = Field(100_000, ge=1)
+    eval_episodes: int = Field(8, ge=1)
+    checkpoint_interval_steps: int = Field(100_000, ge=1)
+
+    @field_validator("hidden_sizes")
+    @classmethod
+    def _hidden(cls, v: tuple[int, ...]) -> tuple[int, ...]:
+        if any(h < 1 for h in v):
+            raise ValueError("must be a list of positive layer widths")
+        return v
+
+
+class Profile(_Section):
+    """A whole mission: team, region, episode, winds, observation, reward, controllers."""
+
+    agents: int = Field(6, ge=1, le=64)
+    seed: int = Field(0, ge=0, le=2**63 - 1)
+    region: Region = Region()
+    episode: Episode = Episode()
+    winds: Winds = Winds()
+    observation: Observation = Observation()
+    reward: Reward = Reward()
+    dynamics: Dynamics = Dynamics()
+    baseline: BaselineSection = BaselineSection()
+    qmix: QMIXSection = QMIXSection()
+    name: str = Field("custom", description="where the profile came from (filled in by the loader)")
+
+    @model_validator(mode="after")
+    def _sensor(self) -> "Profile":
+        if self.region.sensor_radius_km > 2 * self.region.coverage_radius_km:
+            raise ValueError("region.sensor_radius_km must be at most twice region.coverage_radius_km")
+        return self
+
+    # ---- derived sizes (methods, never stored) --------------------------------------------
+    def obs_size(self) -> int:
+        """6 own + 3 per wind level + 5 per teammate (paper, Table I; the constant goal is dropped)."""
+        return 6 + 3 * self.observation.levels + 5 * (self.agents - 1)
+
+    def state_size(self) -> int:
+        """N * (6 + 3 * levels) + goal (2) + coverage ratio + separation score."""
+        return self.agents * (6 + 3 * self.observation.levels) + 4
+
+    def target_separation_km(self) -> float:
+        """d_target = R / sqrt(N), the reward's separation scale."""
+        return self.region.coverage_radius_km / math.sqrt(self.agents)
+
+    def episode_duration_s(self) -> float:
+        return self.episode.steps * self.episode.dt_s
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.model_dump(mode="json")
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+
+# ---------------------------------------------------------------------------------------------
+def bundled_profiles() -> list[str]:
+    """Names of the profiles shipped with rlhab."""
+    return sorted(p.name for p in resources.files("rlhab").joinpath("profiles").iterdir() if p.name.endswith(".yaml"))
+
+
+def _resolve(name_or_path: str | Path) -> tuple[str, str]:
+    """(display name, YAML text) of a bundled profile or a file."""
+    text_name = str(name_or_path)
+    path = Path(text_name).expanduser()
+    if path.is_file():
+        try:
+            return text_name, path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as err:
+            raise ProfileError(f"profile {text_name}: cannot be read ({err})") from None
+    candidates = [text_name] if text_name.endswith((".yaml", ".yml")) else [text_name + ".yaml"]
+    if "/" not in text_name and "\\" not in text_name:
+        for cand in candidates:
+            res = resources.files("rlhab").joinpath("profiles").joinpath(cand)
+            if res.is_file():
+                return cand, res.read_text(encoding="utf-8")
+    raise ProfileError(
+        f"profile {text_name}: no such file and no bundled profile of that name "
+        f"(bundled: {', '.join(bundled_profiles())})"
+    )
+
+
+def parse_override(item: str) -> tuple[str, Any]:
+    """'key.sub=value' -> ('key.sub', value), the value read as a YAML scalar or list."""
+    if "=" not in item:
+        raise ProfileError(f"--set {item}: expected key=value (e.g. --set episode.steps=100)")
+    key, _, raw = item.partition("=")
+    key = key.strip()
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError:
+        value = raw
+    return key, value
+
+
+def _apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any], source: str) -> dict[str, Any]:
+    data = copy.deepcopy(data)
+    for dotted, value in overrides.items():
+        parts = dotted.split(".")
+        node = data
+        for depth, part in enumerate(parts[:-1]):
+            child = node.get(part)
+            if child is None:
+                child = node[part] = {}
+            if not isinstance(child, dict):
+                where = ".".join(parts[: depth + 1])
+                raise ProfileError(f"profile {source}: override {dotted}: {where} is not a section")
+            node = child
+        node[parts[-1]] = value
+    return data
+
+
+def _describe(err: ValidationError, source: str) -> str:
+    first = err.errors()[0]
+    loc = ".".join(str(p) for p in first["loc"] if not isinstance(p, int)) or "(top level)"
+    value = first.get("input")
+    msg = first["msg"]
+    if first["type"] == "extra_forbidden":
+        return f"profile {source}: unknown key {loc} (see rlhab/profile.py for the allowed keys)"
+    if first["type"] == "missing":
+        return f"profile {source}: {loc} is required"
+    msg = msg.removeprefix("Value error, ")
+    return f"profile {source}: {loc} = {value!r} is not allowed: {msg}"
+
+
+def profile_from_dict(data: Mapping[str, Any], source: str = "custom") -> Profile:
+    """Validate a dict (as read from YAML) into a Profile, or raise ProfileError."""
+    if not isinstance(data, Mapping):
+        raise ProfileError(f"profile {source}: expected a mapping of keys at the top level, got {type(data).__name__}")
+    data = dict(data)
+    data.setdefault("name", source)
+    try:
+        return Profile.model_validate(data)
+    except ValidationError as err:
+        raise ProfileError(_describe(err, source)) from None
+
+
+def load_profile(name_or_path: str | Path | Profile = "six_agents.yaml", overrides: Mapping[str, Any] | None = None) -> Profile:
+    """Find, parse, override and validate a profile."""
+    if isinstance(name_or_path, Profile):
+        if not overrides:
+            return name_or_path
+        return profile_from_dict(_apply_overrides(name_or_path.to_dict(), overrides, name_or_path.name), name_or_path.name)
+    source, text = _resolve(name_or_path)
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ProfileError(f"profile {source}: not valid YAML{where}") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ProfileError(f"profile {source}: expected a mapping of keys at the top level, got {type(data).__name__}")
+    data.pop("name", None)
+    if overrides:
+        data = _apply_overrides(data, overrides, source)
+    return profile_from_dict(data, source)

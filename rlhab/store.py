@@ -1,0 +1,215 @@
+"""The dataset store shared by every subcommand.
+
+Layout under ``RLHAB_HOME`` (default: the user's cache directory)::
+
+    datasets/<name>.nc      a wind field in the ERA5 layout
+    datasets/<name>.json    its manifest: source, request or recipe, sha256, created, rlhab version
+    runs/<kind>/<id>/       baseline, evaluation and training runs
+
+Every write goes to a temporary file in the same folder and is renamed into place, so a reader
+never sees half a file; a manifest is written after its data, so a dataset without a manifest
+(or whose sha256 disagrees) is never taken as complete. User-given names are validated: they
+never become paths outside the store.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import hashlib
+import json
+import os
+import re
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator
+
+from rlhab.errors import StoreError
+
+_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
+
+
+def validate_name(name: str, what: str = "dataset name") -> str:
+    """A store name: letters, digits, '.', '_' and '-', starting alphanumeric, no '..'."""
+    if not isinstance(name, str) or not _NAME_RE.match(name) or ".." in name:
+        raise StoreError(
+            f"{what} {name!r} is not allowed: use 1-128 letters, digits, '.', '_' or '-', "
+            "starting with a letter or digit, without '..'"
+        )
+    return name
+
+
+def default_home() -> Path:
+    env = os.environ.get("RLHAB_HOME")
+    if env:
+        return Path(env).expanduser()
+    import platformdirs
+
+    return Path(platformdirs.user_cache_dir("rlhab"))
+
+
+def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+@contextlib.contextmanager
+def atomic_path(final: Path, suffix: str | None = None) -> Iterator[Path]:
+    """Yield a temporary path beside `final`; rename it onto `final` only if the block succeeds."""
+    final = Path(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=suffix or ".part", dir=final.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, final)
+    finally:
+        if tmp_path.exists():
+            tmp_path.unlink()
+
+
+def atomic_write_bytes(final: Path, data: bytes) -> None:
+    with atomic_path(final) as tmp:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+
+
+def atomic_write_text(final: Path, text: str) -> None:
+    atomic_write_bytes(final, text.encode("utf-8"))
+
+
+def atomic_write_json(final: Path, obj: Any) -> None:
+    atomic_write_text(final, json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n")
+
+
+def utc_now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
+
+
+@dataclass(frozen=True)
+class Store:
+    """Paths and manifests under one root. Cheap to construct; creates folders on first write."""
+
+    root: Path
+
+    @classmethod
+    def default(cls) -> "Store":
+        return cls(default_home())
+
+    @property
+    def datasets_dir(self) -> Path:
+        return self.root / "datasets"
+
+    @property
+    def runs_dir(self) -> Path:
+        return self.root / "runs"
+
+    # ---- datasets -------------------------------------------------------------------------
+    def dataset_path(self, name: str) -> Path:
+        return self.datasets_dir / f"{validate_name(name)}.nc"
+
+    def manifest_path(self, name: str) -> Path:
+        return self.datasets_dir / f"{validate_name(name)}.json"
+
+    def has_dataset(self, name: str, verify: bool = False) -> bool:
+        """True when both the data and its manifest exist (and, with verify, the sha256 agrees)."""
+        data, man = self.dataset_path(name), self.manifest_path(name)
+        if not (data.is_file() and man.is_file()):
+            return False
+        if verify:
+            try:
+                return self.read_manifest(name).get("sha256") == sha256_file(data)
+            except (OSError, ValueError):
+                return False
+        return True
+
+    def read_manifest(self, name: str) -> dict[str, Any]:
+        try:
+            return json.loads(self.manifest_path(name).read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise StoreError(f"dataset {name!r} is not in the store ({self.datasets_dir})") from None
+        except json.JSONDecodeError as err:
+            raise StoreError(f"dataset {name!r}: manifest {self.manifest_path(name)} is corrupt ({err})") from None
+
+    def register_dataset(self, name: str, data_file: Path, manifest: dict[str, Any]) -> Path:
+        """Move a finished netCDF file into the store and write its manifest last.
+
+        `data_file` should lie on the same file system (e.g. from `atomic_path` under the
+        datasets folder); it is renamed, not copied.
+        """
+        final = self.dataset_path(name)
+        final.parent.mkdir(parents=True, exist_ok=True)
+        man_path = self.manifest_path(name)
+        if man_path.exists():
+            man_path.unlink()  # the old manifest must not vouch for the new data
+        os.replace(data_file, final)
+        from rlhab import __version__
+
+        full = {
+            "name": name,
+            "created": utc_now(),
+            "rlhab_version": __version__,
+            **manifest,
+            "sha256": sha256_file(final),
+            "bytes": final.stat().st_size,
+        }
+        atomic_write_json(man_path, full)
+        return final
+
+    @contextlib.contextmanager
+    def new_dataset_file(self, name: str) -> Iterator[Path]:
+        """A temporary path in the datasets folder to write a netCDF file into, then register."""
+        validate_name(name)
+        self.datasets_dir.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".nc.part", dir=self.datasets_dir)
+        os.close(fd)
+        tmp_path = Path(tmp)
+        try:
+            yield tmp_path
+        finally:
+            if tmp_path.exists():
+                tmp_path.unlink()
+
+    def list_datasets(self) -> list[dict[str, Any]]:
+        if not self.datasets_dir.is_dir():
+            return []
+        out = []
+        for man in sorted(self.datasets_dir.glob("*.json")):
+            try:
+                info = json.loads(man.read_text(encoding="utf-8"))
+            except (OSError, json.JSONDecodeError):
+                continue
+            if (self.datasets_dir / f"{man.stem}.nc").is_file():
+                out.append(info)
+        return out
+
+    # ---- runs -----------------------------------------------------------------------------
+    def new_run_dir(self, kind: str, label: str) -> Path:
+        """runs/<kind>/<label>-<UTC timestamp>[-k]/, created empty and unique."""
+        validate_name(kind, "run kind")
+        label = validate_name(re.sub(r"[^A-Za-z0-9._-]", "-", label).strip("-.") or "run", "run label")
+        stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+        base = self.runs_dir / kind
+        base.mkdir(parents=True, exist_ok=True)
+        for k in range(1000):
+            cand = base / (f"{label}-{stamp}" + (f"-{k}" if k else ""))
+            try:
+                cand.mkdir()
+                return cand
+            except FileExistsError:
+                continue
+        raise StoreError(f"could not create a new run folder under {base}")
+
+    def list_runs(self, kind: str | None = None) -> list[Path]:
+        kinds = [kind] if kind else sorted(p.name for p in self.runs_dir.glob("*") if p.is_dir())
+        runs: list[Path] = []
+        for k in kinds:
+            runs.extend(sorted(p for p in (self.runs_dir / k).glob("*") if p.is_dir()))
+        return runs

@@ -1,0 +1,376 @@
+"""Wind fields: an ERA5-layout dataset turned into dense arrays with batched linear lookups.
+
+Ingest (`canonicalize`) accepts what the Climate Data Store delivers for ERA5 pressure levels
+(u, v, z on ``valid_time`` or ``time``, ``pressure_level`` or ``level``, ``latitude``,
+``longitude``, in any sort order, longitudes in [-180, 180) or [0, 360)) and returns one
+canonical schema. `WindField` then resamples every column from its own geopotential heights
+(z / g0) onto a regular altitude grid, so a lookup is plain multilinear interpolation in time,
+altitude, latitude and longitude over a dense array:
+
+    uv[t, lat, lon, alt]  complex64, u + i v in m/s
+
+Storing u and v as one complex number halves the gathers on the hot path. Points past the
+data's edge take the edge values (never wrapped) and are reported as `outside`.
+
+The forecast is resampled onto the observation levels (a wind column is then one contiguous
+row), the truth onto a fine grid (``winds.truth_grid_km``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from rlhab.data.atmosphere import G0_MPS2
+from rlhab.errors import WindDataError
+from rlhab.geo import KM_PER_DEG
+
+if TYPE_CHECKING:
+    import xarray as xr
+
+    from rlhab.profile import Profile
+    from rlhab.store import Store
+
+UNIX_EPOCH = np.datetime64("1970-01-01T00:00:00", "ns")
+_TIME_NAMES = ("valid_time", "time")
+_LEVEL_NAMES = ("pressure_level", "level", "isobaricInhPa")
+_LAT_NAMES = ("latitude", "lat")
+_LON_NAMES = ("longitude", "lon")
+
+
+# ---------------------------------------------------------------------------------------------
+# ingest: any ERA5-like layout -> canonical (time, pressure_level, latitude, longitude)
+# ---------------------------------------------------------------------------------------------
+def _pick(ds: "xr.Dataset", names: tuple[str, ...], what: str, source: str) -> str:
+    for n in names:
+        if n in ds.dims or n in ds.coords:
+            return n
+    raise WindDataError(f"wind file {source}: no {what} coordinate (expected one of {', '.join(names)})")
+
+
+def canonicalize(ds: "xr.Dataset", source: str) -> "xr.Dataset":
+    """Rename, sort and check an ERA5-layout dataset. Variables u, v, z (m/s, m/s, m^2/s^2).
+
+    Returns dims (time, pressure_level, latitude, longitude): time ascending, pressure
+    descending (altitude ascending), latitude and longitude ascending, longitude in [-180, 180).
+    """
+    missing = [v for v in ("u", "v", "z") if v not in ds.data_vars]
+    if missing:
+        raise WindDataError(
+            f"wind file {source}: missing variable(s) {', '.join(missing)} "
+            "(ERA5 pressure levels need u, v and z: u_component_of_wind, v_component_of_wind, geopotential)"
+        )
+    tn = _pick(ds, _TIME_NAMES, "time", source)
+    ln = _pick(ds, _LEVEL_NAMES, "pressure level", source)
+    la = _pick(ds, _LAT_NAMES, "latitude", source)
+    lo = _pick(ds, _LON_NAMES, "longitude", source)
+    ds = ds[["u", "v", "z"]]
+    # ERA5 ensemble/experiment dimensions of length 1 (number, expver) are dropped
+    for d in list(ds.dims):
+        if d not in (tn, ln, la, lo):
+            if ds.sizes[d] != 1:
+                raise WindDataError(f"wind file {source}: unexpected dimension {d!r} of size {ds.sizes[d]}")
+            ds = ds.isel({d: 0}, drop=True)
+    ds = ds.rename({tn: "time", ln: "pressure_level", la: "latitude", lo: "longitude"})
+    drop = [c for c in ds.coords if c not in ("time", "pressure_level", "latitude", "longitude")]
+    ds = ds.drop_vars(drop)
+    ds = ds.transpose("time", "pressure_level", "latitude", "longitude")
+    lon = ds["longitude"].values.astype(np.float64)
+    lon = (lon + 180.0) % 360.0 - 180.0
+    ds = ds.assign_coords(longitude=lon)
+    ds = ds.sortby("time").sortby("pressure_level", ascending=False).sortby("latitude").sortby("longitude")
+    for name in ("time", "latitude", "longitude", "pressure_level"):
+        vals = ds[name].values
+        if len(vals) != len(np.unique(vals)):
+            raise WindDataError(f"wind file {source}: duplicate values on the {name} axis")
+    return ds
+
+
+def _regular(axis: np.ndarray, name: str, source: str) -> tuple[float, float]:
+    if len(axis) < 2:
+        raise WindDataError(f"wind file {source}: needs at least 2 {name} values, has {len(axis)}")
+    d = np.diff(axis)
+    if not np.allclose(d, d[0], rtol=1e-4, atol=1e-6):
+        raise WindDataError(f"wind file {source}: {name} axis is not evenly spaced")
+    return float(axis[0]), float(d[0])
+
+
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class WindField:
+    """Dense winds on a regular (time, lat, lon, altitude) grid; `at` and `column` look them up.
+
+    Times are seconds since 1970-01-01T00:00 UTC, so forecast and truth share one clock. All lookups are batched: any array
+    shape in, the same shape out (columns add a trailing altitude axis).
+    """
+
+    source: str
+    time_s: np.ndarray  # [T] ascending, float64
+    lat0: float
+    dlat: float
+    nlat: int
+    lon0: float
+    dlon: float
+    nlon: int
+    alt_km: np.ndarray  # [K] regular ascending grid
+    uv: np.ndarray  # [T, NY, NX, K] complex64
+    attrs: dict = field(default_factory=dict)
+
+    # ---- construction ---------------------------------------------------------------------
+    @classmethod
+    def from_dataset(cls, ds: "xr.Dataset", alt_grid_km: np.ndarray, source: str) -> "WindField":
+        """Resample a dataset (any ERA5 layout) onto `alt_grid_km` column by column."""
+        ds = canonicalize(ds, source)
+        grid = np.asarray(alt_grid_km, dtype=np.float64)
+        if grid.ndim != 1 or len(grid) < 2:
+            raise ValueError("alt_grid_km must be a 1-d grid of at least 2 altitudes")
+        u = ds["u"].values.astype(np.float32)
+        v = ds["v"].values.astype(np.float32)
+        z = ds["z"].values.astype(np.float64)
+        for name, arr in (("u", u), ("v", v), ("z", z)):
+            bad = ~np.isfinite(arr)
+            if bad.any():
+                raise WindDataError(f"wind file {source}: variable {name} has {int(bad.sum())} NaN or missing values")
+        h_km = z / G0_MPS2 / 1000.0  # [T, L, NY, NX] geopotential height of each level, per column
+        if np.any(np.diff(h_km, axis=1) <= 0):
+            raise WindDataError(f"wind file {source}: geopotential does not increase with decreasing pressure")
+        lo, hi = h_km[:, 0].max(), h_km[:, -1].min()
+        if lo > grid[0] + 1e-6 or hi < grid[-1] - 1e-6:
+            raise WindDataError(
+                f"wind file {source}: levels span {lo:.1f}-{hi:.1f} km in some columns; "
+                f"the flight band needs {grid[0]:.1f}-{grid[-1]:.1f} km covered "
+                "(request pressure levels from 150 hPa up to 20 hPa)"
+            )
+        # per column: index of the level just below each grid altitude, then linear weights
+        nl = h_km.shape[1]
+        below = (h_km[:, :, None] <= grid[None, None, :, None, None]).sum(axis=1) - 1  # [T, K, NY, NX]
+        below = np.clip(below, 0, nl - 2)
+        h0 = np.take_along_axis(h_km, below, axis=1)
+        h1 = np.take_along_axis(h_km, below + 1, axis=1)
+        w = np.clip((grid[None, :, None, None] - h0) / (h1 - h0), 0.0, 1.0).astype(np.float32)
+
+        def resample(a: np.ndarray) -> np.ndarray:
+            a0 = np.take_along_axis(a, below, axis=1)
+            a1 = np.take_along_axis(a, below + 1, axis=1)
+            return a0 + w * (a1 - a0)
+
+        uv = (resample(u) + 1j * resample(v)).astype(np.complex64)  # [T, K, NY, NX]
+        uv = np.ascontiguousarray(uv.transpose(0, 2, 3, 1))  # [T, NY, NX, K]
+        times = ds["time"].values
+        if not np.issubdtype(times.dtype, np.datetime64):
+            raise WindDataError(f"wind file {source}: time axis is not decoded as dates")
+        time_s = (times.astype("datetime64[ns]") - UNIX_EPOCH) / np.timedelta64(1, "s")
+        lat0, dlat = _regular(ds["latitude"].values.astype(np.float64), "latitude", source)
+        lon0, dlon = _regular(ds["longitude"].values.astype(np.float64), "longitude", source)
+        if len(time_s) < 2:
+            raise WindDataError(f"wind file {source}: needs at least 2 times, has {len(time_s)}")
+        return cls(
+            source=source,
+            time_s=time_s.astype(np.float64),
+            lat0=lat0,
+            dlat=dlat,
+            nlat=ds.sizes["latitude"],
+            lon0=lon0,
+            dlon=dlon,
+            nlon=ds.sizes["longitude"],
+            alt_km=grid,
+            uv=uv,
+            attrs=dict(ds.attrs),
+        )
+
+    # ---- properties -----------------------------------------------------------------------
+    @property
+    def lat_max(self) -> float:
+        return self.lat0 + self.dlat * (self.nlat - 1)
+
+    @property
+    def lon_max(self) -> float:
+        return self.lon0 + self.dlon * (self.nlon - 1)
+
+    @property
+    def span_s(self) -> float:
+        return float(self.time_s[-1] - self.time_s[0])
+
+    @property
+    def synthetic(self) -> bool:
+        return str(self.attrs.get("synthetic", "")).lower() in ("1", "true", "yes")
+
+    def check_holds(self, profile: "Profile") -> None:
+        """Raise WindDataError unless an episode of `profile` fits in time and its circle in area."""
+        need_s = profile.episode_duration_s()
+        if self.span_s < need_s:
+            raise WindDataError(
+                f"wind file {self.source}: covers {self.span_s / 3600:.1f} h, an episode needs "
+                f"{need_s / 3600:.1f} h (episode.steps x episode.dt_s)"
+            )
+        r = profile.region
+        dlat = r.coverage_radius_km / KM_PER_DEG
+        dlon = r.coverage_radius_km / (KM_PER_DEG * np.cos(np.deg2rad(r.center_lat)))
+        clon = (r.center_lon + 180.0) % 360.0 - 180.0
+        if not (
+            self.lat0 <= r.center_lat - dlat
+            and r.center_lat + dlat <= self.lat_max
+            and self.lon0 <= clon - dlon
+            and clon + dlon <= self.lon_max
+        ):
+            raise WindDataError(
+                f"wind file {self.source}: area lat {self.lat0:.2f}..{self.lat_max:.2f}, "
+                f"lon {self.lon0:.2f}..{self.lon_max:.2f} does not hold the coverage circle "
+                f"({r.coverage_radius_km:g} km around {r.center_lat:g}, {r.center_lon:g})"
+            )
+
+    # ---- lookups --------------------------------------------------------------------------
+    def _time_index(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        ts = self.time_s
+        i0 = np.clip(np.searchsorted(ts, t_s, side="right") - 1, 0, len(ts) - 2)
+        w = (t_s - ts[i0]) / (ts[i0 + 1] - ts[i0])
+        outside = (w < 0) | (w > 1)
+        return i0, np.clip(w, 0.0, 1.0).astype(np.float32), outside
+
+    @staticmethod
+    def _axis_index(x: np.ndarray, x0: float, dx: float, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        f = (x - x0) / dx
+        outside = (f < 0) | (f > n - 1)
+        f = np.clip(f, 0.0, n - 1)
+        i0 = np.minimum(f.astype(np.int64), n - 2)
+        return i0, (f - i0).astype(np.float32), outside
+
+    def _horizontal(self, t_s, lat, lon):
+        it, wt, ot = self._time_index(np.asarray(t_s, dtype=np.float64))
+        iy, wy, oy = self._axis_index(np.asarray(lat, dtype=np.float64), self.lat0, self.dlat, self.nlat)
+        lon = (np.asarray(lon, dtype=np.float64) + 180.0) % 360.0 - 180.0
+        ix, wx, ox = self._axis_index(lon, self.lon0, self.dlon, self.nlon)
+        return (it, wt), (iy, wy), (ix, wx), ot | oy | ox
+
+    def at(self, t_s, alt_km, lat, lon) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(u_mps, v_mps, outside) at points; linear in time, altitude, latitude, longitude.
+
+        `t_s` broadcasts against the others (e.g. shape [E, 1] against [E, A]).
+        """
+        alt_km, lat, lon = np.broadcast_arrays(np.asarray(alt_km, np.float64), np.asarray(lat, np.float64), np.asarray(lon, np.float64))
+        shape = alt_km.shape
+        t_s = np.broadcast_to(np.asarray(t_s, np.float64), shape)
+        (it, wt), (iy, wy), (ix, wx), out = self._horizontal(t_s, lat, lon)
+        k0 = float(self.alt_km[0])
+        dk = float(self.alt_km[1] - self.alt_km[0])
+        ik, wk, _ = self._axis_index(alt_km, k0, dk, len(self.alt_km))
+        T, NY, NX, K = self.uv.shape
+        base = (((it * NY + iy) * NX + ix) * K + ik).reshape(-1)
+        # the 16 corners (t, y, x, k), k fastest, and their weights: one gather, one matmul
+        offs = (np.array([0, NY * NX * K])[:, None, None, None] + np.array([0, NX * K])[None, :, None, None]
+                + np.array([0, K])[None, None, :, None] + np.array([0, 1])[None, None, None, :]).reshape(-1)
+        w = _corner_weights([wt, wy, wx, wk])
+        pairs = self._flat_pairs.take(base[:, None] + offs, axis=0)  # [P, 16, 2]
+        uv = np.matmul(w[:, None, :], pairs)[:, 0]  # [P, 2]
+        return uv[:, 0].reshape(shape), uv[:, 1].reshape(shape), out
+
+    def column(self, t_s, lat, lon) -> tuple[np.ndarray, np.ndarray]:
+        """(uv [..., K] complex64, outside [...]): the whole wind column at each point."""
+        lat, lon = np.broadcast_arrays(np.asarray(lat, np.float64), np.asarray(lon, np.float64))
+        shape = lat.shape
+        t_s = np.broadcast_to(np.asarray(t_s, np.float64), shape)
+        (it, wt), (iy, wy), (ix, wx), out = self._horizontal(t_s, lat, lon)
+        T, NY, NX, K = self.uv.shape
+        base = ((it * NY + iy) * NX + ix).reshape(-1)
+        offs = (np.array([0, NY * NX])[:, None, None] + np.array([0, NX])[None, :, None] + np.array([0, 1])[None, None, :]).reshape(-1)
+        w = _corner_weights([wt, wy, wx])
+        rows = self._flat_rows.take(base[:, None] + offs, axis=0)  # [P, 8, 2K] float32 (u, v interleaved)
+        col = np.matmul(w[:, None, :], rows)[:, 0]  # [P, 2K]
+        return col.view(np.complex64).reshape(*shape, K), out
+
+    @property
+    def _flat_pairs(self) -> np.ndarray:
+        """uv as float32 pairs [T*NY*NX*K, 2] (a view, no copy)."""
+        return self.uv.reshape(-1).view(np.float32).reshape(-1, 2)
+
+    @property
+    def _flat_rows(self) -> np.ndarray:
+        """uv as float32 rows [T*NY*NX, 2K]: one wind column per row (a view, no copy)."""
+        T, NY, NX, K = self.uv.shape
+        return self.uv.reshape(T * NY * NX, K).view(np.float32)
+
+
+def _corner_weights(fracs: list[np.ndarray]) -> np.ndarray:
+    """Multilinear weights [P, 2^n] of the corners of a cell, last axis varying fastest."""
+    w = np.ones((fracs[0].size, 1), dtype=np.float32)
+    for f in fracs:
+        f = f.reshape(-1, 1).astype(np.float32)
+        w = np.stack([w * (1 - f), w * f], axis=-1).reshape(w.shape[0], -1)
+    return w
+
+
+# ---------------------------------------------------------------------------------------------
+# opening a wind spec: path | store:<name> | embedded:<name>
+# ---------------------------------------------------------------------------------------------
+def resolve_wind_path(spec: str, store: "Store") -> Path:
+    """The netCDF file behind a `winds.*` value, generating the embedded default if needed."""
+    if spec.startswith("embedded:"):
+        from rlhab.data.embedded import ensure_embedded
+
+        return ensure_embedded(spec.removeprefix("embedded:"), store)
+    if spec.startswith("store:"):
+        from rlhab.errors import StoreError
+
+        name = spec.removeprefix("store:")
+        if not store.has_dataset(name):
+            known = ", ".join(d["name"] for d in store.list_datasets()) or "none yet"
+            raise StoreError(f"wind source {spec}: no dataset {name!r} in the store {store.datasets_dir} (have: {known})")
+        return store.dataset_path(name)
+    return Path(spec).expanduser()
+
+
+def open_wind_dataset(path: Path, source: str) -> "xr.Dataset":
+    """Open a netCDF file with xarray, turning every failure into a one-line WindDataError."""
+    import xarray as xr
+
+    if not path.is_file():
+        raise WindDataError(f"wind file {source}: no such file")
+    try:
+        return xr.open_dataset(path, engine=None, decode_timedelta=False)
+    except Exception as err:  # xarray raises many types for unreadable files
+        raise WindDataError(f"wind file {source}: not a readable netCDF file ({type(err).__name__})") from None
+
+
+def load_wind_field(spec: str, alt_grid_km: np.ndarray, store: "Store") -> WindField:
+    path = resolve_wind_path(spec, store)
+    ds = open_wind_dataset(path, spec)
+    try:
+        ds.load()
+        return WindField.from_dataset(ds, alt_grid_km, spec)
+    finally:
+        ds.close()
+
+
+def observation_levels_km(profile: "Profile") -> np.ndarray:
+    """`observation.levels` altitudes evenly spanning the band, ends included."""
+    lo, hi = profile.episode.altitude_km
+    return np.linspace(lo, hi, profile.observation.levels)
+
+
+def truth_grid_km(profile: "Profile") -> np.ndarray:
+    lo, hi = profile.episode.altitude_km
+    n = max(2, int(round((hi - lo) / profile.winds.truth_grid_km)) + 1)
+    return np.linspace(lo, hi, n)
+
+
+@dataclass(frozen=True)
+class Winds:
+    """The pair every run uses: `forecast` is what controllers see, `truth` what moves balloons."""
+
+    forecast: WindField
+    truth: WindField
+
+
+def load_winds(profile: "Profile", store: "Store | None" = None) -> Winds:
+    """Load and check both fields of a profile; the forecast on the observation levels."""
+    from rlhab.store import Store
+
+    store = store or Store.default()
+    forecast = load_wind_field(profile.winds.forecast, observation_levels_km(profile), store)
+    truth = load_wind_field(profile.winds.truth, truth_grid_km(profile), store)
+    forecast.check_holds(profile)
+    truth.check_holds(profile)
+    return Winds(forecast=forecast, truth=truth)
