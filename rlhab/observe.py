@@ -28,6 +28,7 @@ import numpy as np
 
 from rlhab.reward import distances_km, mean_pairwise_inside_km
 from rlhab.sim import SimState, Simulator
+from rlhab.winds import ColumnCache
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,7 @@ class Observer:
         self.speed_scale = p.observation.wind_speed_scale_mps
         self.d_target = p.target_separation_km()
         self.N = p.agents
+        self.column_cache = ColumnCache()
         self.w_cov = p.reward.coverage_weight
         self.w_disp = p.reward.dispersion_weight
         # teammate j of balloon i, in index order without i: [N, N - 1]
@@ -94,7 +96,7 @@ class Observer:
 
         # wind column: forecast at the balloon's position and time, on the observation levels
         lat, lon = self.sim.latlon(state)
-        uv, out_fc = self.sim.winds.forecast.column(state.time_s[:, None], lat, lon)  # [E, N, L]
+        uv, out_fc = self.sim.winds.forecast.column(state.time_s[:, None], lat, lon, self.column_cache)  # [E, N, L]
         home = (-x - 1j * y).astype(np.complex64)  # direction to the centre, as u + i v
         home = home / np.maximum(np.abs(home), 1e-9).astype(np.float32)
         rel = np.abs(np.angle(uv * np.conj(home)[..., None])) / np.pi  # [E, N, L]

@@ -14,16 +14,27 @@ import copy
 import math
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal, Mapping
+from typing import Any, Literal, Mapping, get_args
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
 from rlhab.errors import ProfileError
 
 
 class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_bool_numbers(cls, v: Any, info: ValidationInfo) -> Any:
+        """YAML reads yes/no/true as booleans, which pydantic would quietly take as 1 and 0."""
+        ann = cls.model_fields[info.field_name].annotation
+        if ann is not bool and bool not in get_args(ann):
+            items = v if isinstance(v, (list, tuple)) else [v]
+            if any(isinstance(x, bool) for x in items):
+                raise ValueError("true/false (YAML also reads yes/no/on/off so) is not allowed here")
+        return v
 
 
 class Region(_Section):
@@ -93,7 +104,11 @@ class BaselineSection(_Section):
 
 
 class QMIXSection(_Section):
-    """The learner's settings; the paper's values are noted where they differ from the defaults."""
+    """The learner's settings (`rlhab.marl.QMIXConfig` has the same fields and defaults).
+
+    The defaults are settings that learn within a practical CPU budget; the paper's values are
+    noted where they differ (4 x 256 agent layers, lr 1e-6, epsilon decay over 2 M steps).
+    """
 
     mixer: Literal["qmix", "vdn", "none"] = "qmix"
     total_steps: int = Field(2_000_000, ge=1, description="environment steps (one step of one episode)")
@@ -103,17 +118,20 @@ class QMIXSection(_Section):
     gamma: float = Field(0.99, ge=0.0, le=1.0)
     epsilon_start: float = Field(1.0, ge=0.0, le=1.0)
     epsilon_end: float = Field(0.05, ge=0.0, le=1.0)
-    epsilon_decay_steps: int = Field(2_000_000, ge=1)
+    epsilon_decay_steps: int = Field(500_000, ge=1, description="paper: 2 M")
     target_update_interval: int = Field(200, ge=1, description="updates between hard target copies")
-    hidden_sizes: tuple[int, ...] = Field((256, 256, 256, 256), min_length=1)
+    tau: float = Field(0.0, ge=0.0, le=1.0, description="soft target update rate per update; 0 = hard copies")
+    hidden_sizes: tuple[int, ...] = Field((128, 128), min_length=1, description="paper: [256, 256, 256, 256]")
     mixer_embed_dim: int = Field(64, ge=1)
     num_envs: int = Field(64, ge=1, description="episodes simulated in parallel")
-    updates_per_step: float = Field(0.25, gt=0.0, description="gradient updates per batched env step")
+    updates_per_env_step: float = Field(0.0625, gt=0.0, le=64.0, description="gradient updates per environment step (one step of one episode), whatever num_envs is")
     grad_clip: float = Field(10.0, gt=0.0)
     learning_starts: int = Field(10_000, ge=0)
+    reward_scale: float = Field(1.0, gt=0.0, description="rewards are multiplied by this in the TD target")
     eval_interval_steps: int = Field(100_000, ge=1)
     eval_episodes: int = Field(8, ge=1)
     checkpoint_interval_steps: int = Field(100_000, ge=1)
+    log_interval_steps: int = Field(10_000, ge=1, description="environment steps between metrics.csv rows")
 
     @field_validator("hidden_sizes")
     @classmethod
@@ -140,8 +158,12 @@ class Profile(_Section):
 
     @model_validator(mode="after")
     def _sensor(self) -> "Profile":
-        if self.region.sensor_radius_km > 2 * self.region.coverage_radius_km:
-            raise ValueError("region.sensor_radius_km must be at most twice region.coverage_radius_km")
+        r = self.region
+        if r.sensor_radius_km > 2 * r.coverage_radius_km:
+            raise ValueError(
+                f"region.sensor_radius_km = {r.sensor_radius_km:g} is not allowed: must be at most twice "
+                f"region.coverage_radius_km ({2 * r.coverage_radius_km:g} km)"
+            )
         return self
 
     # ---- derived sizes (methods, never stored) --------------------------------------------
@@ -211,6 +233,8 @@ def _apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any], source:
     data = copy.deepcopy(data)
     for dotted, value in overrides.items():
         parts = dotted.split(".")
+        if not all(parts):
+            raise ProfileError(f"profile {source}: override key {dotted!r} is empty or has an empty part (e.g. episode.steps)")
         node = data
         for depth, part in enumerate(parts[:-1]):
             child = node.get(part)
@@ -224,16 +248,40 @@ def _apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any], source:
     return data
 
 
-def _describe(err: ValidationError, source: str) -> str:
+def _field(keys: list[str]):
+    """(section model holding keys[-1], its FieldInfo or None), or (None, None) off the schema."""
+    model: type[BaseModel] = Profile
+    for k in keys[:-1]:
+        info = model.model_fields.get(k)
+        if info is None or not (isinstance(info.annotation, type) and issubclass(info.annotation, BaseModel)):
+            return None, None
+        model = info.annotation
+    return model, model.model_fields.get(keys[-1]) if keys else None
+
+
+def _describe(err: ValidationError, data: Mapping[str, Any], source: str) -> str:
     first = err.errors()[0]
-    loc = ".".join(str(p) for p in first["loc"] if not isinstance(p, int)) or "(top level)"
-    value = first.get("input")
-    msg = first["msg"]
+    keys = [str(p) for p in first["loc"] if not isinstance(p, int)]
+    loc = ".".join(keys)
+    msg = first["msg"].removeprefix("Value error, ")
+    if not keys:  # a whole-profile check: its message names the keys itself
+        return f"profile {source}: {msg}"
+    section, info = _field(keys)
     if first["type"] == "extra_forbidden":
-        return f"profile {source}: unknown key {loc} (see rlhab/profile.py for the allowed keys)"
+        allowed = [k for k in section.model_fields if k != "name"] if section else []
+        where = ".".join(keys[:-1]) or "the top level"
+        hint = f"allowed in {where}: {', '.join(allowed)}" if allowed else "see rlhab/profile.py for the allowed keys"
+        return f"profile {source}: unknown key {loc} ({hint})"
+    # the whole value the user wrote (pydantic reports only the bad item of a list)
+    value: Any = data
+    for k in keys:
+        value = value.get(k) if isinstance(value, Mapping) else None
     if first["type"] == "missing":
-        return f"profile {source}: {loc} is required"
-    msg = msg.removeprefix("Value error, ")
+        if value is None:
+            return f"profile {source}: {loc} is required"
+        msg = "too few items"
+    if len(first["loc"]) > len(keys) and info is not None and info.description:
+        msg += f" (expected {info.description})"
     return f"profile {source}: {loc} = {value!r} is not allowed: {msg}"
 
 
@@ -246,7 +294,7 @@ def profile_from_dict(data: Mapping[str, Any], source: str = "custom") -> Profil
     try:
         return Profile.model_validate(data)
     except ValidationError as err:
-        raise ProfileError(_describe(err, source)) from None
+        raise ProfileError(_describe(err, data, source)) from None
 
 
 def load_profile(name_or_path: str | Path | Profile = "six_agents.yaml", overrides: Mapping[str, Any] | None = None) -> Profile:

@@ -27,6 +27,14 @@ from typing import Any, Iterator
 
 from rlhab.errors import StoreError
 
+def _file_mode() -> int:
+    """rw for whoever the umask allows (mkstemp's files start private, 0600)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+_FILE_MODE = _file_mode()
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
 
 
@@ -67,6 +75,7 @@ def atomic_path(final: Path, suffix: str | None = None) -> Iterator[Path]:
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        os.chmod(tmp_path, _FILE_MODE)
         os.replace(tmp_path, final)
     finally:
         if tmp_path.exists():
@@ -125,8 +134,9 @@ class Store:
             return False
         if verify:
             try:
-                return self.read_manifest(name).get("sha256") == sha256_file(data)
-            except (OSError, ValueError):
+                man = self.read_manifest(name)
+                return isinstance(man, dict) and man.get("sha256") == sha256_file(data)
+            except (OSError, ValueError, StoreError):  # a corrupt manifest vouches for nothing
                 return False
         return True
 
@@ -149,6 +159,7 @@ class Store:
         man_path = self.manifest_path(name)
         if man_path.exists():
             man_path.unlink()  # the old manifest must not vouch for the new data
+        os.chmod(data_file, _FILE_MODE)
         os.replace(data_file, final)
         from rlhab import __version__
 

@@ -68,6 +68,13 @@ def canonicalize(ds: "xr.Dataset", source: str) -> "xr.Dataset":
     la = _pick(ds, _LAT_NAMES, "latitude", source)
     lo = _pick(ds, _LON_NAMES, "longitude", source)
     ds = ds[["u", "v", "z"]]
+    for var in ("u", "v", "z"):
+        lacking = [name for name in (tn, ln, la, lo) if name not in ds[var].dims]
+        if lacking:
+            raise WindDataError(
+                f"wind file {source}: variable {var} lacks the {', '.join(lacking)} axis "
+                f"(it has {', '.join(ds[var].dims) or 'none'}; ERA5 pressure levels need time, level, latitude, longitude)"
+            )
     # ERA5 ensemble/experiment dimensions of length 1 (number, expver) are dropped
     for d in list(ds.dims):
         if d not in (tn, ln, la, lo):
@@ -145,20 +152,25 @@ class WindField:
                 "(request pressure levels from 150 hPa up to 20 hPa)"
             )
         # per column: index of the level just below each grid altitude, then linear weights
-        nl = h_km.shape[1]
-        below = (h_km[:, :, None] <= grid[None, None, :, None, None]).sum(axis=1) - 1  # [T, K, NY, NX]
-        below = np.clip(below, 0, nl - 2)
-        h0 = np.take_along_axis(h_km, below, axis=1)
-        h1 = np.take_along_axis(h_km, below + 1, axis=1)
-        w = np.clip((grid[None, :, None, None] - h0) / (h1 - h0), 0.0, 1.0).astype(np.float32)
+        T_, nl, NY_, NX_ = h_km.shape
+        cols = T_ * NY_ * NX_
+
+        def by_column(a: np.ndarray) -> np.ndarray:  # [T, L, NY, NX] -> [columns, L]
+            return np.ascontiguousarray(a.transpose(0, 2, 3, 1)).reshape(cols, nl)
+
+        hc = by_column(h_km)
+        below = np.clip((hc[:, :, None] <= grid[None, None, :]).sum(axis=1) - 1, 0, nl - 2)  # [columns, K]
+        flat = below + (np.arange(cols) * nl)[:, None]
+        h0, h1 = hc.ravel()[flat], hc.ravel()[flat + 1]
+        w = np.clip((grid[None, :] - h0) / (h1 - h0), 0.0, 1.0).astype(np.float32)
 
         def resample(a: np.ndarray) -> np.ndarray:
-            a0 = np.take_along_axis(a, below, axis=1)
-            a1 = np.take_along_axis(a, below + 1, axis=1)
-            return a0 + w * (a1 - a0)
+            ac = by_column(a).ravel()
+            a0 = ac[flat]
+            return a0 + w * (ac[flat + 1] - a0)
 
-        uv = (resample(u) + 1j * resample(v)).astype(np.complex64)  # [T, K, NY, NX]
-        uv = np.ascontiguousarray(uv.transpose(0, 2, 3, 1))  # [T, NY, NX, K]
+        K = len(grid)
+        uv = (resample(u) + 1j * resample(v)).astype(np.complex64).reshape(T_, NY_, NX_, K)  # [T, NY, NX, K]
         times = ds["time"].values
         if not np.issubdtype(times.dtype, np.datetime64):
             raise WindDataError(f"wind file {source}: time axis is not decoded as dates")
@@ -223,63 +235,87 @@ class WindField:
             )
 
     # ---- lookups --------------------------------------------------------------------------
-    def _time_index(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _time_index(self, t_s: np.ndarray, shape: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Index/fraction on the time axis, computed on t_s as given (often [E, 1]) then broadcast."""
         ts = self.time_s
+        t_s = np.asarray(t_s, dtype=np.float64)
         i0 = np.clip(np.searchsorted(ts, t_s, side="right") - 1, 0, len(ts) - 2)
         w = (t_s - ts[i0]) / (ts[i0 + 1] - ts[i0])
         outside = (w < 0) | (w > 1)
-        return i0, np.clip(w, 0.0, 1.0).astype(np.float32), outside
+        w = np.clip(w, 0.0, 1.0).astype(np.float32)
+        return (np.broadcast_to(i0, shape).reshape(-1), np.broadcast_to(w, shape).reshape(-1),
+                np.broadcast_to(outside, shape))
 
     @staticmethod
     def _axis_index(x: np.ndarray, x0: float, dx: float, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        f = (x - x0) / dx
+        f = (np.asarray(x, dtype=np.float64).reshape(-1) - x0) / dx
         outside = (f < 0) | (f > n - 1)
-        f = np.clip(f, 0.0, n - 1)
+        np.clip(f, 0.0, n - 1, out=f)
         i0 = np.minimum(f.astype(np.int64), n - 2)
         return i0, (f - i0).astype(np.float32), outside
 
-    def _horizontal(self, t_s, lat, lon):
-        it, wt, ot = self._time_index(np.asarray(t_s, dtype=np.float64))
-        iy, wy, oy = self._axis_index(np.asarray(lat, dtype=np.float64), self.lat0, self.dlat, self.nlat)
-        lon = (np.asarray(lon, dtype=np.float64) + 180.0) % 360.0 - 180.0
+    def _horizontal(self, t_s, lat, lon, shape):
+        it, wt, ot = self._time_index(t_s, shape)
+        iy, wy, oy = self._axis_index(lat, self.lat0, self.dlat, self.nlat)
+        lon = np.asarray(lon, dtype=np.float64)
+        if self.lon0 < -180.0 + 1e-9 or lon.min() < -180.0 or lon.max() >= 180.0:
+            lon = (lon + 180.0) % 360.0 - 180.0
         ix, wx, ox = self._axis_index(lon, self.lon0, self.dlon, self.nlon)
-        return (it, wt), (iy, wy), (ix, wx), ot | oy | ox
+        return (it, wt), (iy, wy), (ix, wx), ot | (oy | ox).reshape(shape)
 
     def at(self, t_s, alt_km, lat, lon) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(u_mps, v_mps, outside) at points; linear in time, altitude, latitude, longitude.
 
-        `t_s` broadcasts against the others (e.g. shape [E, 1] against [E, A]).
+        `t_s` broadcasts against the others (e.g. shape [E, 1] against [E, A]). `outside`
+        flags points past the data's edge in time, latitude or longitude; those take the edge
+        values. (Altitudes are clipped to the grid, which spans the flight band.)
         """
-        alt_km, lat, lon = np.broadcast_arrays(np.asarray(alt_km, np.float64), np.asarray(lat, np.float64), np.asarray(lon, np.float64))
-        shape = alt_km.shape
-        t_s = np.broadcast_to(np.asarray(t_s, np.float64), shape)
-        (it, wt), (iy, wy), (ix, wx), out = self._horizontal(t_s, lat, lon)
-        k0 = float(self.alt_km[0])
-        dk = float(self.alt_km[1] - self.alt_km[0])
-        ik, wk, _ = self._axis_index(alt_km, k0, dk, len(self.alt_km))
+        shape = np.broadcast_shapes(np.shape(alt_km), np.shape(lat), np.shape(lon), np.shape(t_s))
+        alt_km, lat, lon = (np.broadcast_to(a, shape) for a in (alt_km, lat, lon))
+        (it, wt), (iy, wy), (ix, wx), out = self._horizontal(t_s, lat, lon, shape)
+        ik, wk, _ = self._axis_index(alt_km, float(self.alt_km[0]), self._dalt_km, len(self.alt_km))
         T, NY, NX, K = self.uv.shape
-        base = (((it * NY + iy) * NX + ix) * K + ik).reshape(-1)
+        base = ((it * NY + iy) * NX + ix) * K + ik
         # the 16 corners (t, y, x, k), k fastest, and their weights: one gather, one matmul
-        offs = (np.array([0, NY * NX * K])[:, None, None, None] + np.array([0, NX * K])[None, :, None, None]
-                + np.array([0, K])[None, None, :, None] + np.array([0, 1])[None, None, None, :]).reshape(-1)
-        w = _corner_weights([wt, wy, wx, wk])
-        pairs = self._flat_pairs.take(base[:, None] + offs, axis=0)  # [P, 16, 2]
+        w = _corner_weights((wt, wy, wx, wk))
+        pairs = self._flat_pairs.take(base[:, None] + self._offsets_at, axis=0)  # [P, 16, 2]
         uv = np.matmul(w[:, None, :], pairs)[:, 0]  # [P, 2]
         return uv[:, 0].reshape(shape), uv[:, 1].reshape(shape), out
 
-    def column(self, t_s, lat, lon) -> tuple[np.ndarray, np.ndarray]:
-        """(uv [..., K] complex64, outside [...]): the whole wind column at each point."""
-        lat, lon = np.broadcast_arrays(np.asarray(lat, np.float64), np.asarray(lon, np.float64))
-        shape = lat.shape
-        t_s = np.broadcast_to(np.asarray(t_s, np.float64), shape)
-        (it, wt), (iy, wy), (ix, wx), out = self._horizontal(t_s, lat, lon)
+    def column(self, t_s, lat, lon, cache: "ColumnCache | None" = None) -> tuple[np.ndarray, np.ndarray]:
+        """(uv [..., K] complex64, outside [...]): the whole wind column at each point.
+
+        With a `ColumnCache`, the 8 corner columns of each point are gathered again only when
+        the point changed cell or time interval (a balloon stays in one 3-hourly, 0.5-degree
+        cell for hundreds of steps); the result is identical to the uncached lookup.
+        """
+        shape = np.broadcast_shapes(np.shape(lat), np.shape(lon), np.shape(t_s))
+        lat, lon = np.broadcast_to(lat, shape), np.broadcast_to(lon, shape)
+        (it, wt), (iy, wy), (ix, wx), out = self._horizontal(t_s, lat, lon, shape)
         T, NY, NX, K = self.uv.shape
-        base = ((it * NY + iy) * NX + ix).reshape(-1)
-        offs = (np.array([0, NY * NX])[:, None, None] + np.array([0, NX])[None, :, None] + np.array([0, 1])[None, None, :]).reshape(-1)
-        w = _corner_weights([wt, wy, wx])
-        rows = self._flat_rows.take(base[:, None] + offs, axis=0)  # [P, 8, 2K] float32 (u, v interleaved)
+        base = (it * NY + iy) * NX + ix
+        w = _corner_weights((wt, wy, wx))
+        if cache is None:
+            rows = self._flat_rows.take(base[:, None] + self._offsets_column, axis=0)  # [P, 8, 2K]: u, v interleaved
+        else:
+            rows = cache.rows_for(self, base)
         col = np.matmul(w[:, None, :], rows)[:, 0]  # [P, 2K]
         return col.view(np.complex64).reshape(*shape, K), out
+
+    @property
+    def _dalt_km(self) -> float:
+        return float(self.alt_km[1] - self.alt_km[0])
+
+    @property
+    def _offsets_at(self) -> np.ndarray:
+        T, NY, NX, K = self.uv.shape
+        return (np.array([0, NY * NX * K])[:, None, None, None] + np.array([0, NX * K])[None, :, None, None]
+                + np.array([0, K])[None, None, :, None] + np.array([0, 1])[None, None, None, :]).reshape(-1)
+
+    @property
+    def _offsets_column(self) -> np.ndarray:
+        T, NY, NX, K = self.uv.shape
+        return (np.array([0, NY * NX])[:, None, None] + np.array([0, NX])[None, :, None] + np.array([0, 1])[None, None, :]).reshape(-1)
 
     @property
     def _flat_pairs(self) -> np.ndarray:
@@ -293,13 +329,55 @@ class WindField:
         return self.uv.reshape(T * NY * NX, K).view(np.float32)
 
 
-def _corner_weights(fracs: list[np.ndarray]) -> np.ndarray:
-    """Multilinear weights [P, 2^n] of the corners of a cell, last axis varying fastest."""
-    w = np.ones((fracs[0].size, 1), dtype=np.float32)
-    for f in fracs:
-        f = f.reshape(-1, 1).astype(np.float32)
-        w = np.stack([w * (1 - f), w * f], axis=-1).reshape(w.shape[0], -1)
-    return w
+class ColumnCache:
+    """The corner columns last gathered for each point of a batch (see `WindField.column`).
+
+    Mutable on purpose and owned by one consumer (an `Observer`); it never changes results,
+    only how often rows are gathered again.
+    """
+
+    def __init__(self) -> None:
+        self._field_id: int | None = None
+        self._base: np.ndarray | None = None
+        self._rows: np.ndarray | None = None
+
+    def rows_for(self, field: "WindField", base: np.ndarray) -> np.ndarray:
+        if self._field_id != id(field) or self._base is None or self._base.shape != base.shape:
+            self._field_id = id(field)
+            self._base = base.copy()
+            self._rows = field._flat_rows.take(base[:, None] + field._offsets_column, axis=0)
+            return self._rows
+        stale = np.flatnonzero(self._base != base)
+        if stale.size:
+            self._rows[stale] = field._flat_rows.take(base[stale, None] + field._offsets_column, axis=0)
+            self._base[stale] = base[stale]
+        return self._rows
+
+
+def _corner_weights(fracs: tuple[np.ndarray, ...]) -> np.ndarray:
+    """Multilinear weights [P, 2^n] (float32) of a cell's corners, the last axis varying fastest.
+
+    Built as an outer product of the first half of the axes' weights with the second half's,
+    written column by column: a few small multiplications instead of broadcasting temporaries.
+    """
+
+    def products(axes):
+        terms = [None]
+        for f in axes:
+            g = 1.0 - f
+            terms = [g if t is None else t * g for t in terms] + [f if t is None else t * f for t in terms]
+            # reorder so the newest axis varies fastest
+            n = len(terms) // 2
+            terms = [terms[k // 2 + (k % 2) * n] for k in range(2 * n)]
+        return terms
+
+    half = len(fracs) // 2
+    left, right = products(fracs[:half]), products(fracs[half:])
+    out = np.empty((fracs[0].shape[0], len(left) * len(right)), dtype=np.float32)
+    for a, ta in enumerate(left):
+        for b, tb in enumerate(right):
+            np.multiply(ta, tb, out=out[:, a * len(right) + b])
+    return out
 
 
 # ---------------------------------------------------------------------------------------------

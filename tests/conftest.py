@@ -1,0 +1,38 @@
+"""Shared fixtures: one session-wide store holding the embedded default winds.
+
+Generating the embedded pair takes ~2 s and loading it ~3 s, so tests share one store
+(`embedded_home`) and one loaded six-agent wind pair (`winds6`). Tests that write into a store
+use their own tmp_path instead.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def embedded_store_root(tmp_path_factory):
+    from rlhab.data.embedded import ensure_embedded
+    from rlhab.store import Store
+
+    root = tmp_path_factory.mktemp("rlhab_home")
+    store = Store(root)
+    ensure_embedded("sw-us-july", store)
+    return root
+
+
+@pytest.fixture()
+def embedded_home(embedded_store_root, monkeypatch):
+    """RLHAB_HOME pointing at the session store that already holds the embedded winds."""
+    monkeypatch.setenv("RLHAB_HOME", str(embedded_store_root))
+    return embedded_store_root
+
+
+@pytest.fixture(scope="session")
+def winds6(embedded_store_root):
+    """The embedded forecast/truth pair loaded for six_agents.yaml (observation levels: 37)."""
+    from rlhab.profile import load_profile
+    from rlhab.store import Store
+    from rlhab.winds import load_winds
+
+    return load_winds(load_profile("six_agents.yaml"), Store(embedded_store_root))
