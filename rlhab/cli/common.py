@@ -12,6 +12,7 @@ from typing import Any, Callable, Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from rlhab.errors import RlhabError
 
@@ -24,7 +25,7 @@ SetOpt = typer.Option(None, "--set", help="override a profile key, e.g. --set ep
 
 def fail(message: str) -> None:
     """Print one error line and exit with status 2."""
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     raise typer.Exit(2)
 
 

@@ -1,0 +1,87 @@
+"""The paper's baseline: Voronoi/Lloyd waypoints and a greedy, forecast-only altitude controller.
+
+Every `reassign_interval_steps` steps the coverage circle is partitioned among the balloons'
+current positions (outside ones projected onto the circle), relaxed with `lloyd_iterations`
+Lloyd steps, and balloon i is given the centroid of its cell as waypoint (generator i stays
+generator i, so the waypoint is one more Lloyd step: ``lloyd_relaxation(p, R, k + 1)[i]``).
+
+Each step, for each balloon, the FORECAST column at its position and time gives the ground
+heading the wind would carry it on at every observation level. The target level is the one
+whose heading points most directly at the waypoint; it changes only when another level heads
+at least `hysteresis_deg` better (so it does not dither between near-equal levels). The action
+then climbs or sinks toward the target level and maintains within `altitude_tolerance_km`.
+Like the paper's baseline it ignores reachability. It never reads the truth wind.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rlhab.baseline.voronoi import lloyd_relaxation
+from rlhab.geo import ground_velocity_kmps
+from rlhab.sim import ASCEND, DESCEND, MAINTAIN
+from rlhab.winds import ColumnCache
+
+
+class VoronoiController:
+    """Batched baseline controller for the `rlhab.rollout.Controller` protocol."""
+
+    name = "baseline"
+
+    def __init__(self, profile):
+        cfg = profile.baseline
+        self.iterations = cfg.lloyd_iterations
+        self.interval_steps = cfg.reassign_interval_steps
+        self.hysteresis_rad = np.deg2rad(cfg.hysteresis_deg)
+        self.tolerance_km = cfg.altitude_tolerance_km
+        self.radius_km = profile.region.coverage_radius_km
+        self._waypoints: np.ndarray | None = None  # [E, A, 2] km
+        self._level: np.ndarray | None = None  # [E, A] index of the target observation level
+        self._extras: dict[str, np.ndarray] = {}
+        self._columns = ColumnCache()  # only saves gathers; results are identical without it
+
+    def reset(self, sim, state, observed) -> None:
+        self._waypoints = None
+        self._level = None
+        self._extras = {}
+
+    def assign_waypoints(self, x_km: np.ndarray, y_km: np.ndarray) -> np.ndarray:
+        """[E, A, 2] Voronoi/Lloyd waypoints for positions [E, A]."""
+        return lloyd_relaxation(np.stack([x_km, y_km], axis=-1), self.radius_km, self.iterations + 1)
+
+    def act(self, sim, state, observed) -> np.ndarray:
+        x, y, alt = state.x_km, state.y_km, state.alt_km
+        due = (state.step % self.interval_steps) == 0
+        if self._waypoints is None:
+            self._waypoints = np.zeros((*x.shape, 2))
+            due = np.ones_like(due)
+        if due.any():
+            self._waypoints[due] = self.assign_waypoints(x[due], y[due])
+        wx, wy = self._waypoints[..., 0], self._waypoints[..., 1]
+
+        forecast = sim.winds.forecast
+        lat, lon = sim.latlon(state)
+        uv, _ = forecast.column(state.time_s[:, None], lat, lon, self._columns)  # [E, A, L] complex, m/s
+        vx, vy = ground_velocity_kmps(uv.real, uv.imag, lat[..., None], sim.lat0)
+        heading = vx + 1j * vy
+        to_wp = (wx - x) + 1j * (wy - y)
+        miss = np.abs(np.angle(heading * np.conj(to_wp)[..., None]))  # [E, A, L] in [0, pi]
+        best = np.argmin(miss, axis=-1)
+        if self._level is None:
+            self._level = best
+        else:
+            current = np.take_along_axis(miss, self._level[..., None], axis=-1)[..., 0]
+            better = np.take_along_axis(miss, best[..., None], axis=-1)[..., 0] < current - self.hysteresis_rad
+            self._level = np.where(better, best, self._level)
+        target_km = forecast.alt_km[self._level]
+        dz = target_km - alt
+        action = np.where(dz > self.tolerance_km, ASCEND, np.where(dz < -self.tolerance_km, DESCEND, MAINTAIN))
+        self._extras = {
+            "waypoint_x_km": wx.astype(np.float32),
+            "waypoint_y_km": wy.astype(np.float32),
+            "target_altitude_km": target_km.astype(np.float32),
+        }
+        return action.astype(np.int64)
+
+    def extras(self) -> dict[str, np.ndarray]:
+        return self._extras

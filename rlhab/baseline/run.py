@@ -1,0 +1,71 @@
+"""`rlhab baseline` as a library call: fly the Voronoi/Lloyd baseline, score it, write the run."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from rlhab.baseline.controller import VoronoiController
+from rlhab.errors import RlhabError
+from rlhab.metrics import DEFAULT_GRID_KM, episode_metrics, summarize
+from rlhab.rollout import rollout
+from rlhab.runs import partial_dir, write_run
+from rlhab.store import Store
+from rlhab.winds import load_winds
+
+
+@dataclass(frozen=True)
+class BaselineResult:
+    run_dir: Path
+    rows: list[dict]
+    summary: dict[str, dict[str, float]]  # metric -> mean, std, median, min, max
+    wall_s: float
+
+
+def run_baseline(
+    profile,
+    episodes: int,
+    seed: int | None = None,
+    out_dir: Path | None = None,
+    batch_size: int = 128,
+    grid_km: float = DEFAULT_GRID_KM,
+    progress: Callable[[int], None] | None = None,
+    started: Callable[[Path, int], None] | None = None,
+    store: Store | None = None,
+    winds=None,
+) -> BaselineResult:
+    """Episodes 0..episodes-1 of `seed` (default: the profile's) flown by the baseline, into a run folder.
+
+    The folder is `out_dir` or a new ``runs/baseline/<profile>-<time>`` in the store. An
+    interrupted run into the same `out_dir` resumes from its finished batches. `progress` gets
+    episode-steps done (total ``episodes * profile.episode.steps``); `started(run_dir, total)`
+    is called once the folder is known.
+    """
+    if episodes < 1:
+        raise RlhabError(f"--episodes {episodes}: must be at least 1")
+    if batch_size < 1:
+        raise RlhabError(f"--batch-size {batch_size}: must be at least 1")
+    if not grid_km > 0 or grid_km > profile.region.coverage_radius_km:
+        raise RlhabError(f"--grid-km {grid_km:g}: must be > 0 and at most the coverage radius ({profile.region.coverage_radius_km:g} km)")
+    seed = profile.seed if seed is None else int(seed)
+    if seed < 0:
+        raise RlhabError(f"--seed {seed}: must be >= 0")
+    if out_dir is not None:
+        out_dir = Path(out_dir).expanduser()
+        if out_dir.exists() and not out_dir.is_dir():
+            raise RlhabError(f"--out {out_dir}: exists and is not a folder")
+    store = store or Store.default()
+    if winds is None:
+        winds = load_winds(profile, store)
+    run_dir = out_dir if out_dir is not None else store.new_run_dir("baseline", Path(profile.name).stem)
+    if started is not None:
+        started(run_dir, episodes * profile.episode.steps)
+    t0 = time.perf_counter()
+    controller = VoronoiController(profile)
+    traj = rollout(profile, winds, controller, seed, range(episodes), batch_size, progress, checkpoint_dir=partial_dir(run_dir))
+    rows = episode_metrics(traj, profile, grid_km)
+    wall_s = time.perf_counter() - t0
+    write_run(run_dir, "baseline", controller.name, profile, traj, rows, {"grid_km": float(grid_km), "wall_s": round(wall_s, 3)})
+    return BaselineResult(run_dir=run_dir, rows=rows, summary=summarize(rows), wall_s=wall_s)
