@@ -1,0 +1,310 @@
+"""`rlhab report --compare baseline`: gather runs, pair them, write figures, tables and report.html.
+
+    DIR/report.html          self-contained page (figures embedded), written last
+    DIR/<figure>.png, .svg   every figure in both formats, for papers
+    DIR/summary.csv          mean, median, quartiles of every metric per team and controller
+    DIR/paired.csv           controller - reference per metric on identical episodes, bootstrap CI
+    DIR/episodes.csv         every compared episode's row, with its team, controller and run
+    DIR/report.json          what was compared: runs per team, issues, missing runs, settings
+
+Every file is written to a temporary name and renamed, so a reader never sees half a figure; a
+report.html present means the report is complete.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from rlhab import __version__
+from rlhab.errors import RlhabError, StoreError
+from rlhab.metrics import coverage_heatmap
+from rlhab.report import figures as F
+from rlhab.report.html import report_html
+from rlhab.report.labels import METRICS, controller_name
+from rlhab.report.select import Selection, Team, select_runs
+from rlhab.report.tables import (
+    PAIRED_COLUMNS, SUMMARY_COLUMNS, DisplayTable, csv_text, display_tables, episode_rows, paired_rows, summary_rows,
+)
+from rlhab.runs import Run
+from rlhab.store import Store, atomic_write_bytes, atomic_write_json, atomic_write_text, utc_now
+
+SCATTERS = (  # (file stem, y metric, title)
+    ("twr_vs_separation", "separation_ratio_d", "Mean group TWR vs normalised separation ratio"),
+    ("twr_vs_area", "area_covered_pct", "Mean group TWR vs group area covered"),
+    ("twr_vs_agent_area", "agent_area_covered_pct", "Mean group TWR vs area covered per agent"),
+    ("twr_vs_coverage_over_time", "coverage_over_time", "Mean group TWR vs mean group coverage over time"),
+)
+VORONOI_TEAM_SIZES = (4, 5, 6, 12)  # the paper's Voronoi figure
+SNAPSHOTS = 5  # panels of the baseline partitions-over-time figure
+
+
+@dataclass(frozen=True)
+class ReportResult:
+    out_dir: Path
+    html_path: Path
+    files: list[Path]
+    selection: Selection
+    tables: list[DisplayTable]
+    summary: list[dict]
+    paired: list[dict]
+    skipped: list[str]  # figures that could not be drawn, and why
+
+
+def default_report_dir(store: Store, reference: str) -> Path:
+    """reports/compare-<reference>-<UTC stamp>[-k]/ under the store, created empty."""
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    base = store.root / "reports"
+    base.mkdir(parents=True, exist_ok=True)
+    for k in range(1000):
+        cand = base / (f"compare-{reference}-{stamp}" + (f"-{k}" if k else ""))
+        try:
+            cand.mkdir()
+            return cand
+        except FileExistsError:
+            continue
+    raise StoreError(f"could not create a new report folder under {base}")
+
+
+def read_training_metrics(path: Path) -> dict[str, np.ndarray]:
+    """metrics.csv of a training run as float columns (empty cells -> NaN), or raise RlhabError."""
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+    except OSError as err:
+        raise RlhabError(f"training metrics {path}: cannot be read ({err.strerror})") from None
+    if not rows or "env_steps" not in rows[0]:
+        raise RlhabError(f"training metrics {path}: no rows with an env_steps column")
+
+    def num(v: str | None) -> float:
+        try:
+            return float(v) if v not in (None, "") else float("nan")
+        except ValueError:
+            return float("nan")
+
+    return {k: np.array([num(r.get(k)) for r in rows]) for k in rows[0]}
+
+
+def pick_episodes(team: Team, reference: str, k: int) -> list[tuple[int, int]]:
+    """k compared episodes spread evenly over the reference's group TWR (worst to best)."""
+    ctrl = reference if reference in team.rows else team.controllers[0]
+    twr = np.array([float(r["group_twr"]) for r in team.rows[ctrl]])
+    order = np.argsort(twr, kind="stable")
+    ranks = np.unique(np.round(np.linspace(0, len(order) - 1, min(k, len(order)))).astype(int))
+    return [team.keys[i] for i in order[ranks]]
+
+
+def _tracks(run: Run, keys: list[tuple[int, int]], names: tuple[str, ...]) -> dict[int, dict[str, np.ndarray]]:
+    """The chosen episodes' variables from a run's trajectories.nc, read without loading the rest."""
+    import xarray as xr
+
+    path = run.dir / "trajectories.nc"
+    if not path.is_file():
+        raise RlhabError(f"run {run.dir}: no trajectories.nc")
+    episodes = [e for _, e in keys]
+    with xr.open_dataset(path) as ds:
+        have = set(ds["episode"].values.tolist())
+        lost = [e for e in episodes if e not in have]
+        if lost:
+            raise RlhabError(f"run {run.dir}: trajectories.nc lacks episodes {lost}")
+        sub = ds[[n for n in names if n in ds]].sel(episode=episodes).load()
+    return {e: {n: sub[n].sel(episode=e).values for n in names if n in sub} for e in episodes}
+
+
+def _trajectory_figure(team: Team, reference: str, k: int, grid_km: float) -> F.RenderedFigure:
+    p = team.profile
+    R, sensor, T = p.region.coverage_radius_km, p.region.sensor_radius_km, p.episode.steps
+    keys = pick_episodes(team, reference, k)
+    rows = []
+    for controller, run in team.runs.items():
+        tracks = _tracks(run, keys, ("x_km", "y_km"))
+        by_key = dict(zip(team.keys, team.rows[controller]))
+        views = []
+        for key in keys:
+            x, y = tracks[key[1]]["x_km"], tracks[key[1]]["y_km"]
+            heat, gx, gy, in_circle = coverage_heatmap(x[1:], y[1:], R, sensor, grid_km, cap=T)
+            twr = METRICS["group_twr"].show(by_key[key]["group_twr"])
+            views.append(F.EpisodeView(f"episode {key[1]}: TWR {twr}%", x, y, heat, gx, gy, in_circle))
+        rows.append((controller, views))
+    fig = F.trajectories_heatmaps(rows, R, cap=T)
+    names = " vs ".join(controller_name(c) for c in team.controllers)
+    return F.render(
+        fig, f"trajectories_{team.agents}agents_{_stem(team.profile_name)}", f"Trajectories and coverage heatmaps, {team.label}",
+        f"{names} on the same episodes (seed {keys[0][0]}; columns chosen from the lowest to the highest "
+        f"{controller_name(reference if reference in team.rows else team.controllers[0])} group TWR). Each step every balloon covers "
+        f"a {sensor:g} km ground radius; cell counts are capped at the episode length ({T} steps). Open circles: start; dots: end.",
+    )
+
+
+def _partitions_figure(team: Team, reference: str, k: int) -> F.RenderedFigure:
+    p = team.profile
+    T = p.episode.steps
+    key = pick_episodes(team, reference, k)[-1]  # the best of the episodes shown beside QMIX
+    tr = _tracks(team.runs[reference], [key], ("x_km", "y_km", "waypoint_x_km", "waypoint_y_km"))[key[1]]
+    if "waypoint_x_km" not in tr:
+        raise RlhabError(f"run {team.runs[reference].dir}: trajectories.nc has no waypoints (waypoint_x_km, waypoint_y_km)")
+    steps = sorted({int(s) for s in np.round(np.linspace(0, T - 1, SNAPSHOTS))})
+    fig = F.partitions_over_time(tr["x_km"], tr["y_km"], tr["waypoint_x_km"], tr["waypoint_y_km"], p.region.coverage_radius_km, steps, p.episode.dt_s)
+    return F.render(
+        fig, f"baseline_partitions_over_time_{team.agents}agents", f"Voronoi partitions and waypoints over time, {team.label}",
+        f"One baseline episode (seed {key[0]}, episode {key[1]}): the Voronoi cells of the waypoints in force at each step "
+        "(each waypoint is the centroid of its balloon's cell after Lloyd's relaxation), the tracks so far, and a dotted "
+        "line from each balloon to its waypoint (star).",
+    )
+
+
+def _stem(name: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "-_" else "-" for ch in Path(name).stem).strip("-") or "profile"
+
+
+def build_figures(selection: Selection, shown_episodes: int, grid_km: float, progress: Callable[[str], None]) -> tuple[list[F.RenderedFigure], list[str]]:
+    """Every figure the runs allow, and a line for each one that could not be drawn."""
+    figs: list[F.RenderedFigure] = []
+    skipped: list[str] = []
+    ref = selection.reference
+    teams = selection.teams
+
+    progress("learning curves")
+    curves = []
+    for team in teams:
+        for c, train in team.train_runs.items():
+            try:
+                curves.append(F.Curve(f"{team.label}, {controller_name(c)}", read_training_metrics(train.dir / "metrics.csv")))
+            except RlhabError as err:
+                skipped.append(f"learning curve of {team.label}: {err}")
+    if curves:
+        figs.append(F.render(
+            F.learning_curves(curves), "learning_curves", "Learning curves",
+            "Training episode reward, mean group TWR and separation ratio (the reward's form, d / (R/√N) capped at 1) "
+            "against environment steps: thin line raw log rows, thick line their moving average; dashed markers: the "
+            "greedy policy on held-out evaluation episodes.",
+        ))
+    else:
+        skipped.append("learning curves: no training run found for any compared evaluation (`rlhab train` writes one)")
+
+    progress("scatter plots")
+    series = [F.Series(c, t.agents, rows) for t in teams for c, rows in t.rows.items()]
+    sizes = ", ".join(str(n) for n in sorted({t.agents for t in teams}))
+    for stem, metric, title in SCATTERS:
+        figs.append(F.render(
+            F.scatter_twr(series, metric), stem, title,
+            f"One point per episode; colour: controller, marker: team size ({sizes} agents); y: {METRICS[metric].label}.",
+        ))
+
+    for team in teams:
+        progress(f"trajectories, {team.label}")
+        try:
+            figs.append(_trajectory_figure(team, ref, shown_episodes, grid_km))
+        except RlhabError as err:
+            skipped.append(f"trajectories of {team.label}: {err}")
+
+    progress("Voronoi partitions")
+    base = next((t.profile for t in teams if ref in t.runs), teams[0].profile)
+    R, iters = base.region.coverage_radius_km, base.baseline.lloyd_iterations
+    figs.append(F.render(
+        F.voronoi_partitions(list(VORONOI_TEAM_SIZES), R, iters, seed=0), "voronoi_partitions",
+        "Voronoi partitions after Lloyd's relaxation",
+        f"Random starts (×, seeded) moved by {iters} iterations of Lloyd's relaxation (●) with cells clipped exactly "
+        f"to the {R:g} km circle, for {', '.join(str(n) for n in VORONOI_TEAM_SIZES)} agents.",
+    ))
+
+    with_ref = [t for t in teams if ref in t.runs and t.runs[ref].kind == "baseline"]
+    if with_ref:
+        team = min(with_ref, key=lambda t: abs(t.agents - 6))  # the paper shows 6 agents
+        progress(f"partitions over time, {team.label}")
+        try:
+            figs.append(_partitions_figure(team, ref, shown_episodes))
+        except RlhabError as err:
+            skipped.append(f"partitions over time: {err}")
+    else:
+        skipped.append("partitions over time: no baseline run")
+    return figs, skipped
+
+
+def compare_report(
+    store: Store,
+    out_dir: Path | None = None,
+    run_specs: list[str] | None = None,
+    reference: str = "baseline",
+    shown_episodes: int = 4,
+    resamples: int = 10_000,
+    seed: int = 0,
+    grid_km: float = 5.0,
+    progress: Callable[[str], None] | None = None,
+) -> ReportResult:
+    """Build the whole comparison report into `out_dir` (default: a new folder under the store's reports/)."""
+    if shown_episodes < 1:
+        raise RlhabError(f"--episodes-shown {shown_episodes}: must be at least 1")
+    if resamples < 100:
+        raise RlhabError(f"--bootstrap {resamples}: use at least 100 resamples")
+    if not grid_km > 0:
+        raise RlhabError(f"--grid-km {grid_km}: must be > 0")
+    progress = progress or (lambda stage: None)
+    progress("reading runs")
+    selection = select_runs(store, run_specs, reference)
+    summary = summary_rows(selection.teams)
+    paired = paired_rows(selection.teams, reference, resamples=resamples, seed=seed)
+    tables = display_tables(selection.teams, summary, paired, reference)
+    figs, skipped = build_figures(selection, shown_episodes, grid_km, progress)
+
+    progress("writing")
+    out = Path(out_dir) if out_dir is not None else default_report_dir(store, reference)
+    if out.exists() and not out.is_dir():
+        raise RlhabError(f"--out {out}: exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    files: list[Path] = []
+    for f in figs:
+        atomic_write_bytes(out / f"{f.name}.png", f.png)
+        atomic_write_text(out / f"{f.name}.svg", f.svg)
+        files += [out / f"{f.name}.png", out / f"{f.name}.svg"]
+    csvs = {
+        "summary.csv": csv_text(summary, SUMMARY_COLUMNS),
+        "paired.csv": csv_text(paired, PAIRED_COLUMNS),
+        "episodes.csv": csv_text(episode_rows(selection.teams), ["team", "agents", "profile", "controller", "run", "episode", "seed", "start_time"]),
+    }
+    for name, text in csvs.items():
+        atomic_write_text(out / name, text)
+        files.append(out / name)
+    others = sorted({c for t in selection.teams for c in t.controllers if c != reference})
+    vs = " and ".join(controller_name(c) for c in others) or "(no other controller)"
+    method = [
+        f"Episodes are paired by (seed, episode): {controller_name(reference)} and {vs} flew identical start positions, "
+        "start times and vertical-rate draws; only episodes every run of a team holds are compared.",
+        f"Differences are {vs} − {controller_name(reference)} episode by episode; the interval is a percentile bootstrap "
+        f"of the mean difference ({resamples:,} resamples, seed {seed}).",
+        "TWR: fraction of steps inside the circle, averaged over balloons. Normalised separation: mean pairwise "
+        "distance of the balloons inside over D = 2R, so team sizes compare. Areas on a "
+        f"{grid_km:g} km grid. TWR and coverage over time are shown in percent; the CSV files keep fractions.",
+    ]
+    manifest = {
+        "rlhab_version": __version__,
+        "created": utc_now(),
+        "reference": reference,
+        "bootstrap": {"resamples": resamples, "seed": seed, "level": 0.95},
+        "grid_km": grid_km,
+        "teams": [
+            {"team": t.label, "profile": t.profile_name, "agents": t.agents, "episodes": len(t.keys),
+             "runs": {c: str(r.dir) for c, r in t.runs.items()}, "train_runs": {c: str(r.dir) for c, r in t.train_runs.items()},
+             "notes": t.notes}  # fmt: skip
+            for t in selection.teams
+        ],
+        "issues": selection.issues,
+        "missing": selection.missing,
+        "skipped_figures": skipped,
+        "figures": [f.name for f in figs],
+    }
+    atomic_write_json(out / "report.json", manifest)
+    files.append(out / "report.json")
+    html = report_html(
+        "rlhab: " + " and ".join([controller_name(reference), *[controller_name(c) for c in others]]) + " compared",
+        selection, tables, figs, method, utc_now(), __version__, list(csvs), skipped,
+    )
+    html_path = out / "report.html"
+    atomic_write_text(html_path, html)
+    files.append(html_path)
+    return ReportResult(out, html_path, files, selection, tables, summary, paired, skipped)

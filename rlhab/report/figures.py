@@ -1,0 +1,325 @@
+"""The paper's figures (NOTES §1), each a matplotlib Figure built from plain arrays and rows.
+
+Figures use matplotlib's object API with the Agg canvas, never pyplot, so nothing global is
+touched and reports can be built from any thread or test. `render` turns a figure into PNG
+bytes and SVG text whose bytes are the same for the same data (no dates, fixed SVG id salt),
+so a rebuilt report only differs where its numbers do.
+"""
+
+from __future__ import annotations
+
+import functools
+import io
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rlhab.report.labels import METRICS, TEAM_MARKERS, controller_color, controller_name
+
+_RC = {
+    "svg.hashsalt": "rlhab-report",
+    "svg.fonttype": "path",
+    "font.size": 9,
+    "axes.titlesize": 9,
+    "axes.labelsize": 9,
+    "legend.fontsize": 8,
+    "xtick.labelsize": 8,
+    "ytick.labelsize": 8,
+}
+
+
+@dataclass(frozen=True)
+class RenderedFigure:
+    """One figure ready to write: its file stem, a heading and caption for the report, both formats."""
+
+    name: str
+    title: str
+    caption: str
+    png: bytes
+    svg: str
+    dpi: int  # pixels per figure inch of the PNG
+
+
+def new_figure(width_in: float, height_in: float):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width_in, height_in), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def render(fig, name: str, title: str, caption: str, dpi: int = 150) -> RenderedFigure:
+    import matplotlib
+
+    with matplotlib.rc_context(_RC):
+        png, svg = io.BytesIO(), io.BytesIO()
+        fig.savefig(png, format="png", dpi=dpi, metadata={"Software": None})
+        fig.savefig(svg, format="svg", metadata={"Date": None, "Creator": None})
+    return RenderedFigure(name=name, title=title, caption=caption, png=png.getvalue(), svg=svg.getvalue().decode("utf-8"), dpi=dpi)
+
+
+def _styled(build):
+    """Build a figure under the report's style, so fonts are set when artists are made."""
+
+    @functools.wraps(build)
+    def wrapper(*args, **kwargs):
+        import matplotlib
+
+        with matplotlib.rc_context(_RC):
+            return build(*args, **kwargs)
+
+    return wrapper
+
+
+def _circle(ax, radius_km: float, **kw) -> None:
+    phi = np.linspace(0.0, 2.0 * np.pi, 361)
+    ax.plot(radius_km * np.cos(phi), radius_km * np.sin(phi), color=kw.pop("color", "k"), lw=kw.pop("lw", 1.0), **kw)
+
+
+def balloon_colors(n: int) -> list:
+    import matplotlib
+
+    cmap = matplotlib.colormaps["tab10" if n <= 10 else "tab20"]
+    return [cmap(i % cmap.N) for i in range(n)]
+
+
+def _map_axes(ax, lim_km: float) -> None:
+    ax.set_xlim(-lim_km, lim_km)
+    ax.set_ylim(-lim_km, lim_km)
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (km)")
+    ax.set_ylabel("north (km)")
+
+
+# ---- scatter plots ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Series:
+    """Episodes of one controller for one team: what a scatter plot draws with one colour and marker."""
+
+    controller: str
+    agents: int
+    rows: list[dict]
+
+
+def team_markers(series: list[Series]) -> dict[int, str]:
+    sizes = sorted({s.agents for s in series})
+    return {n: TEAM_MARKERS[k % len(TEAM_MARKERS)] for k, n in enumerate(sizes)}
+
+
+@_styled
+def scatter_twr(series: list[Series], y_metric: str, x_metric: str = "group_twr"):
+    """Per-episode x_metric against y_metric: colour = controller, marker = team size."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    fig = new_figure(5.2, 4.0)
+    ax = fig.add_subplot()
+    xi, yi = METRICS[x_metric], METRICS[y_metric]
+    controllers = list(dict.fromkeys(s.controller for s in series))
+    markers = team_markers(series)
+    for s in series:
+        x = np.array([r[x_metric] for r in s.rows], dtype=float) * xi.scale
+        y = np.array([r[y_metric] for r in s.rows], dtype=float) * yi.scale
+        ax.scatter(
+            x, y, s=18, marker=markers[s.agents], facecolor=controller_color(s.controller, controllers),
+            edgecolor="none", alpha=0.6,
+        )
+    if x_metric == "group_twr":
+        ax.set_xlim(-3, 103)  # the whole 0-100 % range, so figures of different runs compare
+    ax.set_xlabel(xi.label)
+    ax.set_ylabel(yi.label)
+    ax.grid(True, lw=0.4, alpha=0.5)
+    handles = [Patch(facecolor=controller_color(c, controllers), label=controller_name(c)) for c in controllers]
+    handles += [Line2D([], [], ls="", marker=m, ms=6, color="0.35", label=f"{n} agents") for n, m in markers.items()]
+    ax.legend(handles=handles, loc="best", frameon=True, framealpha=0.85)
+    return fig
+
+
+# ---- learning curves ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Curve:
+    """A training run's metrics.csv as columns (NaN where a row did not log the value)."""
+
+    label: str
+    columns: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def moving_average(y: np.ndarray, window: int) -> np.ndarray:
+    """Trailing mean over the last `window` finite values (NaNs skipped, not propagated)."""
+    y = np.asarray(y, dtype=float)
+    ok = np.isfinite(y)
+    c = np.concatenate([[0.0], np.cumsum(np.where(ok, y, 0.0))])
+    k = np.concatenate([[0], np.cumsum(ok)])
+    idx = np.arange(1, len(y) + 1)
+    lo = np.maximum(idx - window, 0)
+    n = k[idx] - k[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, (c[idx] - c[lo]) / n, np.nan)
+
+
+LEARNING_PANELS = (
+    ("episode_reward", "episode reward", 1.0),
+    ("group_twr", METRICS["group_twr"].label, 100.0),
+    ("separation_ratio", "separation ratio (reward form)", 1.0),
+)
+
+
+@_styled
+def learning_curves(curves: list[Curve]):
+    """Episode reward, group TWR and separation ratio against environment steps, one colour per team."""
+    import matplotlib
+
+    fig = new_figure(6.0, 7.0)
+    axes = fig.subplots(len(LEARNING_PANELS), 1, sharex=True)
+    colors = matplotlib.colormaps["tab10"]
+    for k, curve in enumerate(curves):
+        steps_m = curve.columns["env_steps"] / 1e6
+        color = colors(k % 10)
+        for ax, (metric, label, scale) in zip(axes, LEARNING_PANELS):
+            train = curve.columns.get(f"charts/{metric}")
+            if train is not None and np.isfinite(train).any():
+                ok = np.isfinite(train)
+                ax.plot(steps_m[ok], train[ok] * scale, color=color, lw=0.6, alpha=0.3)
+                window = max(1, int(ok.sum()) // 25)
+                ax.plot(steps_m[ok], moving_average(train[ok], window) * scale, color=color, lw=1.4, label=f"{curve.label} (training, smoothed)")
+            ev = curve.columns.get(f"eval/{metric}")
+            if ev is not None and np.isfinite(ev).any():
+                ok = np.isfinite(ev)
+                ax.plot(steps_m[ok], ev[ok] * scale, color=color, lw=1.0, ls="--", marker="o", ms=3, label=f"{curve.label} (greedy evaluation)")
+            ax.set_ylabel(label)
+            ax.grid(True, lw=0.4, alpha=0.5)
+    axes[-1].set_xlabel("environment steps (millions)")
+    if curves:
+        axes[0].legend(loc="best")
+    return fig
+
+
+# ---- trajectories and coverage heatmaps ---------------------------------------------------------
+@dataclass(frozen=True)
+class EpisodeView:
+    """One episode of one controller: its track and final coverage heatmap."""
+
+    title: str
+    x_km: np.ndarray  # [T + 1, A]
+    y_km: np.ndarray  # [T + 1, A]
+    heat: np.ndarray  # [ny, nx] balloon-steps per cell, capped at T
+    grid_x_km: np.ndarray  # [nx] cell centres
+    grid_y_km: np.ndarray  # [ny]
+    in_circle: np.ndarray  # [ny, nx]
+
+
+def _heat_extent(gx: np.ndarray, gy: np.ndarray) -> list[float]:
+    dx = float(gx[1] - gx[0]) if len(gx) > 1 else 1.0
+    dy = float(gy[1] - gy[0]) if len(gy) > 1 else 1.0
+    return [gx[0] - dx / 2, gx[-1] + dx / 2, gy[0] - dy / 2, gy[-1] + dy / 2]
+
+
+def draw_episode(ax, view: EpisodeView, radius_km: float, cap: float, lim_km: float):
+    """Heatmap inside the circle, each balloon's track (start o, end ●); returns the image."""
+    heat = np.ma.masked_where(~view.in_circle, view.heat)
+    img = ax.imshow(heat, origin="lower", extent=_heat_extent(view.grid_x_km, view.grid_y_km), cmap="viridis", vmin=0, vmax=cap, interpolation="nearest")
+    _circle(ax, radius_km, color="k", lw=1.0)
+    colors = balloon_colors(view.x_km.shape[1])
+    for i, c in enumerate(colors):
+        ax.plot(view.x_km[:, i], view.y_km[:, i], color=c, lw=0.8)
+        ax.plot(view.x_km[0, i], view.y_km[0, i], "o", mfc="none", mec=c, ms=4)
+        ax.plot(view.x_km[-1, i], view.y_km[-1, i], "o", color=c, mec="k", mew=0.5, ms=4)
+    _map_axes(ax, lim_km)
+    ax.set_title(view.title)
+    return img
+
+
+@_styled
+def trajectories_heatmaps(rows: list[tuple[str, list[EpisodeView]]], radius_km: float, cap: float):
+    """Rows of (controller, views): the same episodes side by side, one row per controller."""
+    ncol = max(len(v) for _, v in rows)
+    fig = new_figure(2.6 * ncol + 0.8, 2.6 * len(rows) + 0.3)
+    axes = np.atleast_2d(fig.subplots(len(rows), ncol, squeeze=False))
+    lim = 1.5 * radius_km
+    img = None
+    for r, (controller, views) in enumerate(rows):
+        for c in range(ncol):
+            ax = axes[r, c]
+            if c >= len(views):
+                ax.set_axis_off()
+                continue
+            img = draw_episode(ax, views[c], radius_km, cap, lim)
+            if c:
+                ax.set_ylabel("")
+            else:
+                ax.set_ylabel(f"{controller_name(controller)}\nnorth (km)")
+            if r < len(rows) - 1:
+                ax.set_xlabel("")
+    if img is not None:
+        fig.colorbar(img, ax=axes, shrink=0.8, label=f"balloon-steps per cell (cap {cap:g})")
+    return fig
+
+
+# ---- Voronoi partitions -------------------------------------------------------------------------
+def random_disc_points(n: int, radius_km: float, seed: int) -> np.ndarray:
+    """n points uniform over the disc's area, from a generator of (seed, n) alone."""
+    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(seed), int(n)])))
+    r = radius_km * np.sqrt(rng.random(n))
+    theta = rng.uniform(0.0, 2.0 * np.pi, n)
+    return np.stack([r * np.sin(theta), r * np.cos(theta)], axis=-1)
+
+
+def _draw_cells(ax, generators_km: np.ndarray, radius_km: float, colors) -> None:
+    from rlhab.baseline import cell_polygons
+
+    for poly, c in zip(cell_polygons(generators_km, radius_km), colors):
+        if len(poly) >= 3:
+            ax.fill(poly[:, 0], poly[:, 1], facecolor=c, alpha=0.22, edgecolor="0.25", lw=0.8)
+
+
+@_styled
+def voronoi_partitions(team_sizes: list[int], radius_km: float, iterations: int, seed: int = 0):
+    """Cells of random starts after `iterations` Lloyd steps, clipped to the circle (one panel per size)."""
+    from rlhab.baseline import lloyd_relaxation
+
+    ncol = min(len(team_sizes), 2) if len(team_sizes) == 4 else len(team_sizes)
+    nrow = int(np.ceil(len(team_sizes) / ncol))
+    fig = new_figure(3.0 * ncol, 3.0 * nrow)
+    axes = np.atleast_1d(fig.subplots(nrow, ncol, squeeze=False)).ravel()
+    for ax, n in zip(axes, team_sizes):
+        start = random_disc_points(n, radius_km, seed)
+        relaxed = lloyd_relaxation(start, radius_km, iterations)
+        colors = balloon_colors(n)
+        _draw_cells(ax, relaxed, radius_km, colors)
+        _circle(ax, radius_km, color="k", lw=1.2)
+        for p0, p1 in zip(start, relaxed):
+            ax.annotate("", xy=p1, xytext=p0, arrowprops={"arrowstyle": "->", "color": "0.5", "lw": 0.6})
+        ax.plot(start[:, 0], start[:, 1], "x", color="0.45", ms=4, label="random start")
+        ax.plot(relaxed[:, 0], relaxed[:, 1], "o", color="k", ms=3.5, label=f"after {iterations} Lloyd iterations")
+        _map_axes(ax, 1.08 * radius_km)
+        ax.set_title(f"{n} agents")
+    for ax in axes[len(team_sizes):]:
+        ax.set_axis_off()
+    axes[0].legend(loc="lower left", fontsize=7)
+    return fig
+
+
+@_styled
+def partitions_over_time(x_km: np.ndarray, y_km: np.ndarray, waypoint_x_km: np.ndarray, waypoint_y_km: np.ndarray, radius_km: float, steps: list[int], dt_s: float):
+    """One baseline episode at several steps: the Voronoi cells of the current waypoints, trails, waypoints."""
+    fig = new_figure(2.7 * len(steps), 3.0)
+    axes = np.atleast_1d(fig.subplots(1, len(steps), squeeze=False)).ravel()
+    colors = balloon_colors(x_km.shape[1])
+    lim = 1.3 * radius_km
+    for k, (ax, t) in enumerate(zip(axes, steps)):
+        wp = np.stack([waypoint_x_km[t], waypoint_y_km[t]], axis=-1)
+        if np.all(np.isfinite(wp)):
+            _draw_cells(ax, wp, radius_km, colors)
+        _circle(ax, radius_km, color="k", lw=1.0)
+        for i, c in enumerate(colors):
+            ax.plot(x_km[: t + 1, i], y_km[: t + 1, i], color=c, lw=0.8)
+            ax.plot(x_km[t, i], y_km[t, i], "o", color=c, mec="k", mew=0.5, ms=4.5)
+            if np.all(np.isfinite(wp[i])):
+                ax.plot([x_km[t, i], wp[i, 0]], [y_km[t, i], wp[i, 1]], color=c, lw=0.6, ls=":")
+                ax.plot(wp[i, 0], wp[i, 1], "*", color=c, mec="k", mew=0.4, ms=8)
+        _map_axes(ax, lim)
+        if k:
+            ax.set_ylabel("")
+        ax.set_title(f"t = {t * dt_s / 3600.0:.1f} h (step {t})")
+    return fig

@@ -1,0 +1,362 @@
+"""Which runs a comparison report uses, and which of them may be compared episode by episode.
+
+A *team* is one profile flown by one team size: the reference controller's run (the baseline)
+and every other controller's evaluation run that pairs with it. Two runs pair when they fly the
+same episodes of the same world: the same episode-shaping profile sections (team, region,
+episode, winds, dynamics, reward), the same seed, the same wind sources, and, episode by
+episode, the same start time (which also catches wind files whose time span changed). Only the
+episodes every run of a team holds are compared; the others are counted and named.
+
+Runs that do not pair are never mixed into a team: they are reported with the reason, and a
+controller that is missing altogether is named with the command that would produce it.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from rlhab.errors import RlhabError, StoreError
+from rlhab.profile import Profile, load_profile
+from rlhab.runs import Run, find_runs, load_run
+from rlhab.store import Store, validate_name
+
+ENV_SECTIONS = ("agents", "region", "episode", "winds", "dynamics", "reward")  # what shapes an episode
+COMPARED_KINDS = ("baseline", "evaluate")
+TRAIN_KIND = "train"
+
+
+@dataclass(frozen=True)
+class TrainRun:
+    """A training run folder: run.json and metrics.csv (it has no episodes, so it is not a `Run`)."""
+
+    dir: Path
+    meta: dict
+
+    @property
+    def kind(self) -> str:
+        return self.meta.get("kind", "")
+
+    @property
+    def controller(self) -> str:
+        return self.meta.get("controller", "")
+
+
+def read_meta(run_dir: Path) -> dict:
+    try:
+        meta = json.loads((Path(run_dir) / "run.json").read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise StoreError(f"run {run_dir}: no run.json (not a run folder, or the run did not finish)") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise StoreError(f"run {run_dir}: run.json cannot be read ({type(err).__name__})") from None
+    if not isinstance(meta, dict):
+        raise StoreError(f"run {run_dir}: run.json is not an object")
+    return meta
+
+
+def find_train_runs(store: Store) -> list[TrainRun]:
+    """Training runs under the store's runs/train/, oldest first (unreadable folders skipped)."""
+    out = []
+    for path in store.list_runs(TRAIN_KIND):
+        try:
+            meta = read_meta(path)
+        except StoreError:
+            continue
+        if meta.get("kind") == TRAIN_KIND:
+            out.append(TrainRun(path, meta))
+    out.sort(key=lambda r: (str(r.meta.get("created", "")), r.dir.name))
+    return out
+
+
+@dataclass(frozen=True)
+class Team:
+    """Runs of one profile and team size on identical episodes: what the report compares."""
+
+    profile_name: str
+    agents: int
+    profile: Profile  # the reference run's (or only run's) profile
+    runs: dict[str, Run]  # controller -> evaluation run, the reference first
+    keys: list[tuple[int, int]]  # (seed, episode) held by every run, in the first run's order
+    rows: dict[str, list[dict]]  # controller -> episode rows aligned with `keys`
+    train_runs: dict[str, TrainRun] = field(default_factory=dict)  # controller -> training run (learning curves)
+    notes: list[str] = field(default_factory=list)  # episodes left out, and why
+
+    @property
+    def label(self) -> str:
+        return f"{self.agents} agents ({self.profile_name})"
+
+    @property
+    def controllers(self) -> list[str]:
+        return list(self.runs)
+
+
+@dataclass(frozen=True)
+class Selection:
+    teams: list[Team]
+    issues: list[str]  # runs that were not compared, and why
+    missing: list[str]  # controllers absent for a profile, with the command that makes them
+    reference: str
+
+
+def _flat(data: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(data, dict):
+        out: dict[str, Any] = {}
+        for k, v in data.items():
+            out.update(_flat(v, f"{prefix}{k}."))
+        return out
+    return {prefix[:-1]: data}
+
+
+def env_settings(profile: Profile) -> dict[str, Any]:
+    """The profile keys that shape an episode, flattened ('episode.steps' -> 2880)."""
+    data = profile.to_dict()
+    return _flat({k: data[k] for k in ENV_SECTIONS})
+
+
+def profile_differences(a: Profile, b: Profile) -> list[tuple[str, Any, Any]]:
+    fa, fb = env_settings(a), env_settings(b)
+    return [(k, fa.get(k), fb.get(k)) for k in sorted(set(fa) | set(fb)) if fa.get(k) != fb.get(k)]
+
+
+def resolve_run_dir(store: Store, spec: str) -> Path:
+    """A run folder from a path, or from a run name (``<name>`` or ``<kind>/<name>``) under the store."""
+    path = Path(spec).expanduser()
+    if path.is_dir():
+        return path
+    parts = spec.strip("/").split("/")
+    if len(parts) in (1, 2):
+        try:
+            names = [validate_name(p, "run name") for p in parts]
+        except StoreError:
+            names = []
+        if len(names) == 2:
+            cand = store.runs_dir / names[0] / names[1]
+            if cand.is_dir():
+                return cand
+        elif len(names) == 1:
+            hits = [d / names[0] for d in sorted(store.runs_dir.glob("*")) if (d / names[0]).is_dir()]
+            if len(hits) == 1:
+                return hits[0]
+            if len(hits) > 1:
+                raise StoreError(f"--runs {spec}: several runs of that name ({', '.join(str(h) for h in hits)}); give <kind>/{spec}")
+    raise StoreError(f"--runs {spec}: no such run folder (give a path, or a run name under {store.runs_dir})")
+
+
+def _episode_span(rows: list[dict]) -> str:
+    eps = sorted(int(r["episode"]) for r in rows)
+    if not eps:
+        return "none"
+    return f"{eps[0]}-{eps[-1]}" if eps == list(range(eps[0], eps[-1] + 1)) else f"{len(eps)} episodes from {eps[0]} to {eps[-1]}"
+
+
+def _key(row: dict) -> tuple[int, int]:
+    return int(row["seed"]), int(row["episode"])
+
+
+def pairing_problems(ref: Run, other: Run) -> list[str]:
+    """Why `other` cannot be compared episode by episode with `ref` (empty when it can)."""
+    problems = []
+    if ref.profile.agents != other.profile.agents:
+        problems.append(f"team sizes differ ({ref.profile.agents} vs {other.profile.agents})")
+    diffs = profile_differences(ref.profile, other.profile)
+    if diffs:
+        shown = ", ".join(f"{k} ({a!r} vs {b!r})" for k, a, b in diffs[:3])
+        more = f" and {len(diffs) - 3} more" if len(diffs) > 3 else ""
+        problems.append(f"profiles differ at {shown}{more}")
+    if ref.meta.get("seed") != other.meta.get("seed"):
+        problems.append(f"seeds differ ({ref.meta.get('seed')} vs {other.meta.get('seed')})")
+    if ref.meta.get("winds") != other.meta.get("winds"):
+        problems.append(f"wind data differ ({ref.meta.get('winds')} vs {other.meta.get('winds')})")
+    if problems:
+        return problems
+    theirs = {_key(r): r for r in other.rows}
+    common = [r for r in ref.rows if _key(r) in theirs]
+    if not common:
+        problems.append(f"no episode in common (episodes {_episode_span(ref.rows)} vs {_episode_span(other.rows)})")
+    for r in common:
+        if str(r.get("start_time")) != str(theirs[_key(r)].get("start_time")):
+            problems.append(
+                f"episode {r['episode']} starts at {r.get('start_time')} in one and {theirs[_key(r)].get('start_time')} "
+                "in the other (the wind data differ)"
+            )
+            break
+    return problems
+
+
+def _shell(args: list[str]) -> str:
+    return " ".join(shlex.quote(a) for a in args)
+
+
+def _set_args(profile: Profile) -> list[str]:
+    """--set overrides that rebuild `profile`'s episode-shaping keys from its named profile."""
+    try:
+        named = load_profile(profile.name)
+    except RlhabError:
+        return []
+    out = []
+    for key, _, value in profile_differences(named, profile):
+        text = yaml.safe_dump(value, default_flow_style=True).strip().removesuffix("...").strip()
+        out += ["--set", f"{key}={text}"]
+    return out
+
+
+def baseline_command(run: Run) -> str:
+    """The `rlhab baseline` call (in backquotes) that flies the same episodes as `run`."""
+    n = len(run.rows) or int(run.meta.get("episodes", 100))
+    episodes = sorted(int(r["episode"]) for r in run.rows)
+    args = ["rlhab", "baseline", "--profile", run.profile.name, *_set_args(run.profile), "--episodes", str(n), "--seed", str(run.meta.get("seed", 0))]
+    cmd = f"`{_shell(args)}`"
+    if episodes and episodes != list(range(n)):
+        cmd += f" (it flies episodes 0-{n - 1}; the {run.controller} run holds {_episode_span(run.rows)})"
+    return cmd
+
+
+def evaluate_command(ref: Run, train: TrainRun | None) -> str:
+    """The `rlhab evaluate` call (after `rlhab train` when no training run exists) for `ref`'s episodes."""
+    n = len(ref.rows) or int(ref.meta.get("episodes", 100))
+    seed = str(ref.meta.get("seed", 0))
+    if train is not None:
+        return f"`{_shell(['rlhab', 'evaluate', '--run', str(train.dir), '--episodes', str(n), '--seed', seed])}`"
+    train_cmd = _shell(["rlhab", "train", "--profile", ref.profile.name, *_set_args(ref.profile)])
+    return f"`{train_cmd}` then `rlhab evaluate --run DIR --episodes {n} --seed {seed}`"
+
+
+def _latest_by(runs: list[Run], key) -> dict:
+    out: dict = {}
+    for run in runs:  # oldest first, so the newest wins
+        out[key(run)] = run
+    return out
+
+
+def _team_key(run: Run | TrainRun) -> tuple[str, int]:
+    if isinstance(run, TrainRun):
+        return str(run.meta.get("profile", "")), int(run.meta.get("agents", 0))
+    return str(run.meta.get("profile", run.profile.name)), int(run.profile.agents)
+
+
+def _train_run_for(ev: Run, trains: list[TrainRun]) -> TrainRun | None:
+    """The training run an evaluation came from (its run.json names it), else the latest of its profile."""
+    named = ev.meta.get("train_run")
+    if named:
+        path = Path(str(named)).expanduser()
+        for t in trains:
+            if t.dir.resolve() == path.resolve():
+                return t
+        try:
+            meta = read_meta(path)
+            if meta.get("kind") == TRAIN_KIND:
+                return TrainRun(path, meta)
+        except StoreError:
+            pass
+    return _latest_train(trains, ev, ev.controller)
+
+
+def _latest_train(trains: list[TrainRun], run: Run, controller: str | None = None) -> TrainRun | None:
+    same = [t for t in trains if _team_key(t) == _team_key(run) and (controller is None or t.controller == controller)]
+    return same[-1] if same else None
+
+
+def select_runs(store: Store, run_specs: list[str] | None = None, reference: str = "baseline") -> Selection:
+    """Gather runs (the given ones, or the newest of each profile and controller) into teams."""
+    issues: list[str] = []
+    if run_specs:
+        runs, trains = [], []
+        for spec in run_specs:
+            path = resolve_run_dir(store, spec)
+            meta = read_meta(path)
+            if meta.get("kind") == TRAIN_KIND:
+                trains.append(TrainRun(path, meta))
+            else:
+                runs.append(load_run(path))
+        seen: dict[tuple, Run] = {}
+        for run in runs:
+            k = (run.kind, run.controller, *_team_key(run))
+            if k in seen:
+                raise RlhabError(
+                    f"--runs: {seen[k].dir} and {run.dir} are both {run.kind} runs of {run.controller} for "
+                    f"{k[2]} ({k[3]} agents): give one per controller and profile"
+                )
+            seen[k] = run
+    else:
+        runs = find_runs(store)
+        trains = find_train_runs(store)
+    compared = [r for r in runs if r.kind in COMPARED_KINDS]
+    for r in runs:
+        if r.kind not in COMPARED_KINDS:
+            issues.append(f"run {r.dir}: kind {r.kind!r} is not an evaluation; not compared")
+    if not run_specs:
+        compared = list(_latest_by(compared, lambda r: (r.controller, *_team_key(r))).values())
+        compared.sort(key=lambda r: (str(r.meta.get("created", "")), r.dir.name))
+    if not compared:
+        where = ", ".join(run_specs) if run_specs else str(store.runs_dir)
+        raise RlhabError(
+            f"no baseline or evaluation runs in {where}: run `rlhab baseline --profile six_agents.yaml` "
+            "and `rlhab evaluate --run DIR` first"
+        )
+
+    by_team: dict[tuple[str, int], dict[str, Run]] = {}
+    for r in compared:
+        by_team.setdefault(_team_key(r), {})[r.controller] = r
+    teams: list[Team] = []
+    missing: list[str] = []
+    for (name, agents), by_ctrl in sorted(by_team.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+        ref = by_ctrl.get(reference)
+        others = {c: r for c, r in by_ctrl.items() if c != reference}
+        if ref is None:
+            for c, r in others.items():
+                missing.append(f"no {reference} run for {name} ({agents} agents) to compare {c} with: run {baseline_command(r)}")
+        if not others and ref is not None:
+            missing.append(f"no QMIX evaluation for {name} ({agents} agents): run {evaluate_command(ref, _latest_train(trains, ref))}")
+        members: dict[str, Run] = {}
+        if ref is not None:
+            members[reference] = ref
+            for c, r in others.items():
+                why = pairing_problems(ref, r)
+                if why:
+                    issues.append(f"{c} run {r.dir} does not pair with {reference} run {ref.dir} ({name}): {'; '.join(why)}; not compared")
+                else:
+                    members[c] = r
+        else:
+            members = dict(others)
+            if len(members) > 1:  # without the reference, controllers are only shown if they pair with each other
+                first = next(iter(members.values()))
+                for c, r in list(members.items())[1:]:
+                    why = pairing_problems(first, r)
+                    if why:
+                        issues.append(f"{c} run {r.dir} does not pair with {first.controller} run {first.dir} ({name}): {'; '.join(why)}; not compared")
+                        del members[c]
+        teams.append(_make_team(name, agents, members, trains))
+    return Selection(teams=teams, issues=issues, missing=missing, reference=reference)
+
+
+def _make_team(name: str, agents: int, members: dict[str, Run], trains: list[TrainRun]) -> Team:
+    first = next(iter(members.values()))
+    keys = [_key(r) for r in first.rows]
+    for run in list(members.values())[1:]:
+        have = {_key(r) for r in run.rows}
+        keys = [k for k in keys if k in have]
+    keep = set(keys)
+    notes = []
+    rows: dict[str, list[dict]] = {}
+    for c, run in members.items():
+        by_key = {_key(r): r for r in run.rows}
+        rows[c] = [by_key[k] for k in keys]
+        dropped = len(run.rows) - len(keep)
+        if dropped:
+            notes.append(f"{c}: {dropped} of {len(run.rows)} episodes have no counterpart in every other run and are left out")
+    train_runs = {}
+    for c, run in members.items():
+        if run.kind == "evaluate":
+            t = _train_run_for(run, trains)
+            if t is not None:
+                train_runs[c] = t
+    for controller in dict.fromkeys(t.controller for t in trains):  # training not yet evaluated: curves all the same
+        t = None if controller in train_runs else _latest_train(trains, first, controller)
+        if t is not None:
+            train_runs[controller] = t
+    return Team(profile_name=name, agents=agents, profile=first.profile, runs=members, keys=keys, rows=rows, train_runs=train_runs, notes=notes)
