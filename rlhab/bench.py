@@ -53,8 +53,121 @@ def bench_sim(batch_sizes=(16, 64, 256, 1024), min_seconds: float = 1.0, repeats
     return out
 
 
+def bench_train(min_seconds: float = 10.0, repeats: int = 1) -> dict:
+    """QMIX training on six_agents.yaml's own settings: env-steps/s including updates, updates/s,
+    replay bytes per transition; also the paper's 4 x 256 agent network at the same ratio."""
+    from rlhab.marl.qmix import QMIXConfig, Trainer
+    from rlhab.marl.replay import ReplayBuffer
+    from rlhab.marl.vec import CoverageVecEnv, coverage_replay_fields
+
+    profile, winds, sim, _ = _setup()
+    out: dict = {}
+    for label, hidden in (("", None), ("_paper_net", (256, 256, 256, 256))):
+        cfg = QMIXConfig.from_profile(profile, learning_starts=0, buffer_size=200_000, hidden_sizes=hidden)
+        rates, urates = [], []
+        for _ in range(repeats):
+            tr = Trainer(cfg, CoverageVecEnv(sim, cfg.num_envs, 0))
+            for _ in range(3):  # replay past a batch, first updates done
+                tr.iterate()
+            n0, u0, t0 = tr.env_steps, tr.learner.updates, time.perf_counter()
+            while (el := time.perf_counter() - t0) < min_seconds or tr.env_steps - n0 < 5 * cfg.num_envs:
+                tr.iterate()
+            rates.append((tr.env_steps - n0) / el)
+            urates.append((tr.learner.updates - u0) / el)
+        out[f"train_env_steps_per_s{label}"] = float(np.median(rates))
+        out[f"train_updates_per_s{label}"] = float(np.median(urates))
+        if not label:
+            out["train_env_steps_per_update"] = round(1 / cfg.updates_per_env_step, 2)
+            out["train_num_envs"] = cfg.num_envs
+            out["train_hidden_sizes"] = "x".join(map(str, cfg.hidden_sizes))
+            out["train_bytes_per_transition"] = tr.replay.bytes_per_transition()
+    eleven = ReplayBuffer(1, coverage_replay_fields(11), 11).bytes_per_transition()
+    out["train_bytes_per_transition_11_agents"] = eleven
+    out["train_replay_1e6_11_agents_mb"] = eleven * 1e6 / 2**20
+    return out
+
+
+def bench_baseline(min_seconds: float = 1.0, repeats: int = 1, batch: int = 128) -> dict:
+    """Voronoi/Lloyd baseline on six_agents.yaml: full 2,880-step episodes per minute, flown
+    (rollout: Lloyd every re-assignment + greedy control + sim + observations) and scored (metrics).
+
+    Quick runs (min_seconds < 1) time a tenth of an episode and scale to full episodes.
+    """
+    from rlhab.baseline import VoronoiController
+    from rlhab.metrics import episode_metrics
+    from rlhab.profile import load_profile
+    from rlhab.rollout import rollout
+
+    profile, winds, _, _ = _setup()
+    full = profile.episode.steps
+    steps = full if min_seconds >= 1.0 else max(1, full // 10)
+    timed = load_profile(profile, {"episode.steps": steps})
+    fly, score = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        traj = rollout(timed, winds, VoronoiController(timed), 0, range(batch), batch_size=batch)
+        t1 = time.perf_counter()
+        episode_metrics(traj, timed)
+        t2 = time.perf_counter()
+        episodes = batch * steps / full  # in full-length episodes
+        fly.append(60.0 * episodes / (t1 - t0))
+        score.append(60.0 * episodes / (t2 - t1))
+    fly_rate, score_rate = float(np.median(fly)), float(np.median(score))
+    return {
+        "baseline_agents": profile.agents,
+        "baseline_batch": batch,
+        "baseline_steps_timed": steps,
+        "baseline_episodes_per_min": fly_rate,
+        "baseline_metrics_episodes_per_min": score_rate,
+        "baseline_end_to_end_episodes_per_min": 1.0 / (1.0 / fly_rate + 1.0 / score_rate),
+    }
+
+
+def bench_report(min_seconds: float = 1.0, repeats: int = 1) -> dict:
+    """Report hot paths on six_agents.yaml baseline episodes: GIF frames/s of a full 2,880-step
+    episode (`--animate`, 120 frames) and seconds to build `rlhab report` (figures, CSV, HTML)
+    from an 8-episode run. Quick runs use a tenth of an episode and 30 frames."""
+    import tempfile
+    from pathlib import Path
+
+    from rlhab.baseline import VoronoiController
+    from rlhab.metrics import episode_metrics
+    from rlhab.profile import load_profile
+    from rlhab.report.animate import animate_episode
+    from rlhab.report.compare import compare_report
+    from rlhab.rollout import rollout
+    from rlhab.runs import trajectories_dataset, write_run
+    from rlhab.store import Store
+
+    profile, winds, _, _ = _setup()
+    quick = min_seconds < 1.0
+    timed = load_profile(profile, {"episode.steps": profile.episode.steps // 10}) if quick else profile
+    frames = 30 if quick else 120
+    traj = rollout(timed, winds, VoronoiController(timed), 0, range(8))
+    rows = episode_metrics(traj, timed)
+    anim, build = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        store = Store(Path(tmp) / "home")
+        write_run(store.new_run_dir("baseline", "bench"), "baseline", "baseline", timed, traj, rows)
+        ds = trajectories_dataset(traj, timed)
+        for k in range(repeats):
+            t0 = time.perf_counter()
+            animate_episode(ds, timed, Path(tmp) / "episode.gif", max_frames=frames)
+            t1 = time.perf_counter()
+            compare_report(store, out_dir=Path(tmp) / f"report-{k}", resamples=1000)
+            t2 = time.perf_counter()
+            anim.append(t1 - t0)
+            build.append(t2 - t1)
+    return {
+        "report_animation_steps": timed.episode.steps,
+        "report_animation_frames": frames,
+        "report_animation_frames_per_s": frames / float(np.median(anim)),
+        "report_build_s": float(np.median(build)),
+    }
+
+
 # name -> benchmark; other subsystems add theirs here (baseline, train)
-BENCHMARKS: dict[str, Callable[..., dict]] = {"sim": bench_sim}
+BENCHMARKS: dict[str, Callable[..., dict]] = {"sim": bench_sim, "train": bench_train, "baseline": bench_baseline, "report": bench_report}
 
 
 def run_benchmarks(names: list[str] | None = None, quick: bool = False) -> dict:

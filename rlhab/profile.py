@@ -104,10 +104,12 @@ class BaselineSection(_Section):
 
 
 class QMIXSection(_Section):
-    """The learner's settings (`rlhab.marl.QMIXConfig` has the same fields and defaults).
+    """The learner's settings (`rlhab.marl.QMIXConfig` has the same fields and defaults, except
+    decision_interval_steps, 1 there: on a generic env every step is a decision).
 
     The defaults are settings that learn within a practical CPU budget; the paper's values are
-    noted where they differ (4 x 256 agent layers, lr 1e-6, epsilon decay over 2 M steps).
+    noted where they differ (1-minute decisions, 4 x 256 agent layers, lr 1e-6, raw rewards,
+    epsilon decay over 2 M steps).
     """
 
     mixer: Literal["qmix", "vdn", "none"] = "qmix"
@@ -115,7 +117,8 @@ class QMIXSection(_Section):
     lr: float = Field(5e-4, gt=0.0, le=1.0, description="paper: 1e-6")
     batch_size: int = Field(128, ge=1)
     buffer_size: int = Field(1_000_000, ge=1)
-    gamma: float = Field(0.99, ge=0.0, le=1.0)
+    gamma: float = Field(0.99, ge=0.0, le=1.0, description="discount per decision")
+    decision_interval_steps: int = Field(10, ge=1, le=1000, description="steps an action is held, like the baseline's reassign interval (paper: 1)")
     epsilon_start: float = Field(1.0, ge=0.0, le=1.0)
     epsilon_end: float = Field(0.05, ge=0.0, le=1.0)
     epsilon_decay_steps: int = Field(500_000, ge=1, description="paper: 2 M")
@@ -124,12 +127,12 @@ class QMIXSection(_Section):
     hidden_sizes: tuple[int, ...] = Field((128, 128), min_length=1, description="paper: [256, 256, 256, 256]")
     mixer_embed_dim: int = Field(64, ge=1)
     num_envs: int = Field(64, ge=1, description="episodes simulated in parallel")
-    updates_per_env_step: float = Field(0.0625, gt=0.0, le=64.0, description="gradient updates per environment step (one step of one episode), whatever num_envs is")
+    updates_per_env_step: float = Field(0.025, gt=0.0, le=64.0, description="gradient updates per environment step (one step of one episode), whatever num_envs is")
     grad_clip: float = Field(10.0, gt=0.0)
     learning_starts: int = Field(10_000, ge=0)
-    reward_scale: float = Field(1.0, gt=0.0, description="rewards are multiplied by this in the TD target")
+    reward_scale: float = Field(0.01, gt=0.0, description="rewards are multiplied by this in the TD target (paper: 1)")
     eval_interval_steps: int = Field(100_000, ge=1)
-    eval_episodes: int = Field(8, ge=1)
+    eval_episodes: int = Field(16, ge=1)
     checkpoint_interval_steps: int = Field(100_000, ge=1)
     log_interval_steps: int = Field(10_000, ge=1, description="environment steps between metrics.csv rows")
 

@@ -1,7 +1,79 @@
-"""rlhab CLI module 'train' (being written)."""
+"""`rlhab train`: QMIX on a profile's task into a resumable run folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
 
 import typer
 
+from rlhab.cli.common import ProfileOpt, SetOpt, console, err_console, guarded, load_profile_cli
+
 
 def register(app: typer.Typer) -> None:
-    pass
+    @app.command()
+    @guarded
+    def train(
+        profile: str = ProfileOpt,
+        set_: Optional[list[str]] = SetOpt,
+        steps: Optional[int] = typer.Option(None, "--steps", help="total environment steps (default: the profile's qmix.total_steps); with --resume, the new total"),
+        seed: Optional[int] = typer.Option(None, "--seed", help="seed of networks, exploration and training episodes (default: the profile's)"),
+        out: Optional[Path] = typer.Option(None, "--out", help="run folder (default: a new one under the store's runs/train/)"),
+        resume: Optional[Path] = typer.Option(None, "--resume", help="continue the run in this folder from its last checkpoint"),
+        device: str = typer.Option("cpu", "--device", help="cpu or cuda"),
+        threads: Optional[int] = typer.Option(None, "--threads", help="torch CPU threads (default: torch's choice)"),
+    ) -> None:
+        """Train QMIX (centralised training, decentralised execution); Ctrl-C saves and stops, --resume continues."""
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+        from rlhab.errors import RlhabError
+        from rlhab.marl.run import train_run
+
+        if steps is not None and steps < 1:
+            raise RlhabError(f"--steps {steps}: must be at least 1")
+        if threads is not None and threads < 1:
+            raise RlhabError(f"--threads {threads}: must be at least 1")
+        if resume is not None and (profile != "six_agents.yaml" or set_ or out is not None):
+            raise RlhabError("--resume: the run's own profile and folder are used; leave out --profile, --set and --out")
+        if threads:
+            import torch
+
+            torch.set_num_threads(threads)
+        prof = None if resume is not None else load_profile_cli(profile, set_)
+        columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn(),
+                   TextColumn("{task.fields[info]}"))  # fmt: skip
+        with Progress(*columns, console=err_console) as bar:
+            task = bar.add_task("qmix: loading winds", total=None, info="")
+            state = {"steps0": None, "wall0": 0.0}
+
+            def progress(d: dict) -> None:
+                if d["event"] == "eval":
+                    bar.console.print(
+                        f"eval @ {d['env_steps']:,} steps: reward {d['episode_reward']:,.0f}, group TWR {d['group_twr']:.3f}, "
+                        f"separation {d['separation_ratio']:.3f}",
+                        highlight=False,
+                    )
+                    return
+                if state["steps0"] is None:
+                    state.update(steps0=d["env_steps"], wall0=d["wall_s"])
+                rate = (d["env_steps"] - state["steps0"]) / max(d["wall_s"] - state["wall0"], 1e-9)
+                info = f"{rate:,.0f} env-steps/s  eps {d['epsilon']:.3f}  updates {d['updates']:,}"
+                if "episode_reward" in d:
+                    info += f"  reward {d['episode_reward']:,.0f}  TWR {d['group_twr']:.3f}"
+                bar.update(task, completed=d["env_steps"], total=d["total_steps"], description="qmix (env-steps)", info=info)
+
+            run_dir: list[Path] = []
+            try:
+                result = train_run(prof, steps=steps, seed=seed, out=out, resume=resume, device=device, progress=progress,
+                                   started=run_dir.append)  # fmt: skip
+            except KeyboardInterrupt:
+                if run_dir:
+                    err_console.print(f"checkpoint saved; continue with rlhab train --resume {run_dir[0]}", highlight=False)
+                raise
+        console.print(
+            f"trained {result['env_steps']:,} environment steps ({result['episodes']} episodes, {result['updates']:,} updates, "
+            f"{result['updates_per_env_step']:g} updates per env step) in {result['wall_s']:,.0f} s; "
+            f"replay {result['bytes_per_transition']} bytes per transition",
+            highlight=False,
+        )
+        console.print(f"run written to {result['run_dir']}", highlight=False)

@@ -1,0 +1,14 @@
+"""Multi-agent RL: QMIX, VDN and independent Q-learning with a shared agent network.
+
+    from rlhab.marl import QMIXConfig, train_qmix
+    policy = train_qmix(env_fn, QMIXConfig(total_steps=50_000))
+    actions = policy.act(observations)        # one dict in, one dict out, greedy
+
+`rlhab.marl.qmix` is the algorithm in one file; `rlhab.marl.run` trains and evaluates on rlhab's
+own batched simulator (what `rlhab train` and `rlhab evaluate` call).
+"""
+
+from rlhab.marl.policy import QMIXPolicy, load_policy
+from rlhab.marl.qmix import QMIXConfig, train, train_qmix
+
+__all__ = ["QMIXConfig", "QMIXPolicy", "load_policy", "train", "train_qmix"]

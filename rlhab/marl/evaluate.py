@@ -1,0 +1,123 @@
+"""`rlhab evaluate` as a library call: a trained policy flown over the baseline's episodes.
+
+Each balloon acts on its own local observation only (decentralised execution: the agent network
+and the balloon's one-hot id, no mixer, no global state). Episodes are flown by `rlhab.rollout`
+and scored by `rlhab.metrics`, then written by `rlhab.runs.write_run`, exactly as `rlhab baseline`
+does, so episode i of seed S is the same episode in both runs and the files compare row by row.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from rlhab.errors import RlhabError
+from rlhab.marl.policy import QMIXPolicy, load_checkpoint, run_profile
+from rlhab.metrics import DEFAULT_GRID_KM, episode_metrics, summarize
+from rlhab.rollout import rollout
+from rlhab.runs import partial_dir, write_run
+from rlhab.store import Store, sha256_file
+from rlhab.winds import load_winds
+
+CHECKPOINTS = ("best", "last")
+
+
+class QMIXController:
+    """The rollout `Controller` of a trained policy: greedy, per balloon, on observed.obs, each
+    decision held for the `decision_steps` simulator steps it was trained with."""
+
+    name = "qmix"
+
+    def __init__(self, policy: QMIXPolicy, fingerprint: str, decision_steps: int = 1):
+        self.policy, self.decision_steps = policy, int(decision_steps)
+        self.fingerprint = fingerprint  # rollout's resume key: another checkpoint never reuses batches
+        self.held: np.ndarray | None = None
+
+    def reset(self, sim, state, observed) -> None:
+        self.held = None
+
+    def act(self, sim, state, observed) -> np.ndarray:
+        new = state.step % self.decision_steps == 0
+        if self.held is None or new.any():
+            fresh = self.policy.act_batch(observed.obs)
+            self.held = fresh if self.held is None else np.where(new[:, None], fresh, self.held)
+        return self.held
+
+    def extras(self) -> dict[str, np.ndarray]:
+        return {}
+
+
+@dataclass(frozen=True)
+class EvaluateResult:
+    run_dir: Path
+    rows: list[dict]
+    summary: dict[str, dict[str, float]]
+    wall_s: float
+
+
+def evaluate_run(
+    train_dir: Path,
+    checkpoint: str = "best",
+    episodes: int = 100,
+    seed: int | None = None,
+    out_dir: Path | None = None,
+    batch_size: int = 128,
+    grid_km: float = DEFAULT_GRID_KM,
+    device: str = "cpu",
+    progress: Callable[[int], None] | None = None,
+    store: Store | None = None,
+) -> EvaluateResult:
+    """Episodes 0..episodes-1 of `seed` (default: the profile's) flown by a trained policy."""
+    train_dir = Path(train_dir).expanduser()
+    if checkpoint not in CHECKPOINTS:
+        raise RlhabError(f"--checkpoint {checkpoint}: not allowed (allowed: {', '.join(CHECKPOINTS)})")
+    if episodes < 1:
+        raise RlhabError(f"--episodes {episodes}: must be at least 1")
+    if batch_size < 1:
+        raise RlhabError(f"--batch-size {batch_size}: must be at least 1")
+    if not train_dir.is_dir():
+        raise RlhabError(f"--run {train_dir}: no such folder")
+    ck_path = train_dir / "checkpoints" / f"{checkpoint}.pt"
+    if not ck_path.is_file():
+        have = sorted(p.stem for p in (train_dir / "checkpoints").glob("*.pt"))
+        raise RlhabError(f"--run {train_dir}: no {checkpoint} checkpoint (has: {', '.join(have) or 'none'})")
+    profile = run_profile(train_dir)
+    if device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise RlhabError(f"--device cuda: CUDA is not available here (torch {torch.__version__}); use --device cpu")
+    elif device != "cpu":
+        raise RlhabError(f"--device {device}: not allowed (allowed: cpu, cuda)")
+    sd = load_checkpoint(ck_path)
+    policy = QMIXPolicy.from_checkpoint(sd, device)
+    if policy.spec["n_agents"] != profile.agents or policy.spec["obs_size"] != profile.obs_size():
+        raise RlhabError(f"--run {train_dir}: the checkpoint's network does not fit the run's profile.yaml")
+    seed = profile.seed if seed is None else int(seed)
+    if seed < 0:
+        raise RlhabError(f"--seed {seed}: must be >= 0")
+    store = store or Store.default()
+    winds = load_winds(profile, store)
+    run_dir = Path(out_dir).expanduser() if out_dir is not None else store.new_run_dir("evaluate", Path(profile.name).stem)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise RlhabError(f"--out {run_dir}: exists and is not a folder")
+    t0 = time.perf_counter()
+    controller = QMIXController(policy, sha256_file(ck_path), int(sd["config"].get("decision_interval_steps", 1)))
+    traj = rollout(profile, winds, controller, seed, range(episodes), batch_size, progress, checkpoint_dir=partial_dir(run_dir))
+    rows = episode_metrics(traj, profile, grid_km)
+    wall_s = time.perf_counter() - t0
+    meta = {
+        "train_run": str(train_dir),
+        "checkpoint": checkpoint,
+        "checkpoint_sha256": controller.fingerprint,
+        "checkpoint_env_steps": int(sd["counters"]["env_steps"]),
+        "mixer": sd["config"]["mixer"],
+        "grid_km": float(grid_km),
+        "wall_s": round(wall_s, 3),
+    }
+    write_run(run_dir, "evaluate", controller.name, profile, traj, rows, meta)
+    return EvaluateResult(run_dir=run_dir, rows=rows, summary=summarize(rows), wall_s=wall_s)

@@ -1,0 +1,97 @@
+"""Networks of value-decomposition MARL: one shared agent network and the mixers.
+
+    AgentNet   Q_i(o_i, id_i) -> [n_actions]; parameters shared by all agents, the agent's
+               one-hot id appended to its observation so agents can still specialise.
+    QMixer     Q_tot = f(Q_1..Q_N; s), monotonic in every Q_i (QMIX, Rashid et al. 2018):
+               weights from hypernetworks of the global state s, made non-negative by abs();
+               ELU hidden layer; a state-dependent bias V(s) through a 2-layer hypernet.
+    VDNMixer   Q_tot = sum_i Q_i (Sunehag et al. 2018): additive, cannot express synergy.
+    NoMixer    the Q_i themselves (independent Q-learning, each agent its own TD target).
+
+Every mixer maps q [B, N] and state [B, S] to [B, K]: K = 1 for qmix and vdn, K = N for none,
+so one TD loss serves all three.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import torch
+from torch import nn
+
+from rlhab.errors import RlhabError
+
+
+def mlp(in_size: int, hidden_sizes: tuple[int, ...], out_size: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for h in hidden_sizes:
+        layers += [nn.Linear(in_size, h), nn.ReLU()]
+        in_size = h
+    layers.append(nn.Linear(in_size, out_size))
+    return nn.Sequential(*layers)
+
+
+class AgentNet(nn.Module):
+    """Per-agent Q-values from the agent's own observation and its one-hot id (decentralised)."""
+
+    def __init__(self, obs_size: int, n_agents: int, n_actions: int, hidden_sizes: tuple[int, ...]):
+        super().__init__()
+        self.n_agents = n_agents
+        self.net = mlp(obs_size + n_agents, tuple(hidden_sizes), n_actions)
+        self.register_buffer("agent_ids", torch.eye(n_agents), persistent=False)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """obs [..., N, D] -> Q [..., N, n_actions]."""
+        ids = self.agent_ids.expand(*obs.shape[:-2], self.n_agents, self.n_agents)
+        return self.net(torch.cat([obs, ids.to(obs.dtype)], dim=-1))
+
+
+class QMixer(nn.Module):
+    """Monotonic mixing: Q_tot = w2(s)^T elu(W1(s)^T q + b1(s)) + V(s), with W1, w2 >= 0.
+
+    The four hypernetworks all start with a layer on the state; those layers are computed as one
+    matmul (`state_in`) and split, which is the same architecture at a third of the cost.
+    """
+
+    def __init__(self, n_agents: int, state_size: int, embed_dim: int = 64, hypernet_dim: int = 64):
+        super().__init__()
+        self.n_agents, self.embed_dim, self.hypernet_dim = n_agents, embed_dim, hypernet_dim
+        # [hyper_w1 hidden | hyper_w2 hidden | V hidden | b1]
+        self.state_in = nn.Linear(state_size, 2 * hypernet_dim + 2 * embed_dim)
+        self.w1_out = nn.Linear(hypernet_dim, n_agents * embed_dim)
+        self.w2_out = nn.Linear(hypernet_dim, embed_dim)
+        self.v_out = nn.Linear(embed_dim, 1)
+
+    def forward(self, q: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """q [B, N], state [B, S] -> Q_tot [B, 1]."""
+        B, H, E = q.shape[0], self.hypernet_dim, self.embed_dim
+        h = self.state_in(state)
+        h_w1, h_w2, h_v = (torch.relu(x) for x in h[:, : 2 * H + E].split([H, H, E], dim=1))
+        b1 = h[:, 2 * H + E :].view(B, 1, E)
+        w1 = torch.abs(self.w1_out(h_w1)).view(B, self.n_agents, E)
+        hidden = nn.functional.elu(torch.bmm(q.view(B, 1, self.n_agents), w1) + b1)  # [B, 1, E]
+        w2 = torch.abs(self.w2_out(h_w2)).view(B, E, 1)
+        return (torch.bmm(hidden, w2) + self.v_out(h_v).view(B, 1, 1)).view(B, 1)
+
+
+class VDNMixer(nn.Module):
+    def forward(self, q: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        return q.sum(dim=1, keepdim=True)
+
+
+class NoMixer(nn.Module):
+    def forward(self, q: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        return q
+
+
+MIXERS: dict[str, Callable[..., nn.Module]] = {
+    "qmix": lambda n_agents, state_size, embed_dim: QMixer(n_agents, state_size, embed_dim),
+    "vdn": lambda n_agents, state_size, embed_dim: VDNMixer(),
+    "none": lambda n_agents, state_size, embed_dim: NoMixer(),
+}
+
+
+def build_mixer(name: str, n_agents: int, state_size: int, embed_dim: int) -> nn.Module:
+    if name not in MIXERS:
+        raise RlhabError(f"mixer {name!r} is not known (allowed: {', '.join(MIXERS)})")
+    return MIXERS[name](n_agents, state_size, embed_dim)

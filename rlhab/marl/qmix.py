@@ -1,0 +1,411 @@
+"""QMIX (and VDN, independent Q-learning) with centralised training, decentralised execution.
+
+Read top to bottom: the config, the schedule, the learner (networks, double-Q targets, TD
+update), the `Trainer` that owns every piece of a run's state, and the loop `train(cfg, ...)`.
+
+One iteration of the loop:
+  1. every agent of every parallel episode picks an action, epsilon-greedy on its own Q_i;
+  2. the batched environment carries the decision out in all E episodes (E * k environment
+     steps, with k = `decision_interval_steps` on rlhab's env, 1 elsewhere) and the transitions
+     go into replay; episodes that hit the time limit restart (truncation, not termination);
+  3. `updates_per_env_step` gradient updates are credited per environment step taken (fractions
+     carry over), so the learning per environment step does not change with the number of
+     parallel episodes or the decision interval.
+
+An update samples B transitions and minimises (Q_tot(s, a) - y)^2 with the double-Q target
+
+    y = r + gamma (1 - terminated) Q_tot^target(s', argmax_a Q_i^online(o'_i, a))
+
+(the argmax from the online agent network at t + 1, its value from the target network at t + 1,
+mixed by the target mixer on s'); gradients clipped to `grad_clip` in norm; the target copies
+the online networks every `target_update_interval` updates, or softly by tau each update.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import signal
+import threading
+import time
+from dataclasses import asdict, dataclass, fields
+from typing import Callable
+
+import numpy as np
+import torch
+from torch import nn
+
+from rlhab.errors import RlhabError
+from rlhab.marl.networks import MIXERS, AgentNet, build_mixer
+from rlhab.marl.replay import ReplayBuffer
+from rlhab.marl.vec import ParallelVecEnv, VecEnv
+
+
+@dataclass(frozen=True)
+class QMIXConfig:
+    mixer: str = "qmix"  # "qmix" | "vdn" | "none" (independent Q-learning)
+    total_steps: int = 2_000_000  # environment steps: one step of one episode
+    lr: float = 5e-4  # Adam learning rate (the paper: 1e-6)
+    batch_size: int = 128  # transitions per update
+    buffer_size: int = 1_000_000  # replay capacity in transitions
+    gamma: float = 0.99  # discount per decision (per replay transition)
+    decision_interval_steps: int = 1  # environment steps an action is held (rlhab's own env; the paper: 1)
+    epsilon_start: float = 1.0  # exploration at step 0 ...
+    epsilon_end: float = 0.05  # ... falling linearly to this ...
+    epsilon_decay_steps: int = 500_000  # ... over this many environment steps (the paper: 2 M)
+    target_update_interval: int = 200  # updates between hard target copies (tau = 0)
+    tau: float = 0.0  # soft target update rate per update; 0 means hard copies
+    hidden_sizes: tuple[int, ...] = (128, 128)  # agent MLP (the paper: 4 x 256)
+    mixer_embed_dim: int = 64  # QMIX mixing embedding (the paper: 64)
+    num_envs: int = 64  # episodes simulated in parallel
+    updates_per_env_step: float = 0.025  # gradient updates per environment step, whatever num_envs is
+    grad_clip: float = 10.0  # max gradient norm
+    learning_starts: int = 10_000  # environment steps before the first update
+    reward_scale: float = 0.01  # rewards are multiplied by this in the TD target (Q of order 100)
+    eval_interval_steps: int = 100_000  # environment steps between greedy evaluations
+    eval_episodes: int = 16  # held-out episodes per evaluation
+    checkpoint_interval_steps: int = 100_000  # environment steps between checkpoints
+    log_interval_steps: int = 10_000  # environment steps between metric rows
+    seed: int = 0  # seeds networks, exploration, replay sampling and the training episodes
+    device: str = "cpu"  # "cpu" or "cuda"
+
+    def validate(self) -> "QMIXConfig":
+        if self.mixer not in MIXERS:
+            raise RlhabError(f"qmix.mixer = {self.mixer!r} is not allowed (allowed: {', '.join(MIXERS)})")
+        positive = ("total_steps", "lr", "batch_size", "buffer_size", "epsilon_decay_steps", "target_update_interval", "decision_interval_steps",
+                    "num_envs", "updates_per_env_step", "grad_clip", "reward_scale", "eval_interval_steps",
+                    "eval_episodes", "checkpoint_interval_steps", "log_interval_steps")  # fmt: skip
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise RlhabError(f"qmix.{name} = {getattr(self, name)!r} is not allowed: must be > 0")
+        for name in ("gamma", "epsilon_start", "epsilon_end", "tau"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise RlhabError(f"qmix.{name} = {getattr(self, name)!r} is not allowed: must lie in [0, 1]")
+        if not self.hidden_sizes or any(h < 1 for h in self.hidden_sizes):
+            raise RlhabError(f"qmix.hidden_sizes = {list(self.hidden_sizes)} is not allowed: positive layer widths")
+        if self.device not in ("cpu", "cuda"):
+            raise RlhabError(f"--device {self.device}: not allowed (allowed: cpu, cuda)")
+        if self.device == "cuda" and not torch.cuda.is_available():
+            raise RlhabError(f"--device cuda: CUDA is not available here (torch {torch.__version__}); use --device cpu")
+        return self
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["hidden_sizes"] = list(self.hidden_sizes)
+        return d
+
+    @classmethod
+    def from_profile(cls, profile, **changes) -> "QMIXConfig":
+        """A profile's `qmix:` section, its seed, and any changes that are not None."""
+        d = {"seed": profile.seed, **profile.qmix.model_dump()}
+        d.update({k: v for k, v in changes.items() if v is not None})
+        return cls.from_dict(d)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "QMIXConfig":
+        known = {f.name for f in fields(cls)}
+        kw = {k: v for k, v in d.items() if k in known}
+        if "hidden_sizes" in kw:
+            kw["hidden_sizes"] = tuple(int(h) for h in kw["hidden_sizes"])
+        return cls(**kw)
+
+
+def linear_epsilon(cfg: QMIXConfig, env_steps: int) -> float:
+    frac = min(env_steps / cfg.epsilon_decay_steps, 1.0)
+    return cfg.epsilon_start + frac * (cfg.epsilon_end - cfg.epsilon_start)
+
+
+# ---------------------------------------------------------------------------------------------
+def double_q_targets(
+    agent: Callable[[torch.Tensor], torch.Tensor],
+    target_agent: Callable[[torch.Tensor], torch.Tensor],
+    target_mixer: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+    next_obs: torch.Tensor,
+    next_state: torch.Tensor,
+    reward: torch.Tensor,
+    terminated: torch.Tensor,
+    gamma: float,
+) -> torch.Tensor:
+    """y [B, K] = r + gamma (1 - terminated) mix'(Q'_i(o'_i, argmax_a Q_i(o'_i, a)), s').
+
+    next_obs [B, N, D], next_state [B, S], reward and terminated [B]. Truncated transitions
+    carry terminated = 0: they bootstrap.
+    """
+    with torch.no_grad():
+        a_star = agent(next_obs).argmax(dim=-1, keepdim=True)  # [B, N, 1] from the online net
+        q_next = target_agent(next_obs).gather(-1, a_star).squeeze(-1)  # [B, N] valued by the target
+        q_tot_next = target_mixer(q_next, next_state)  # [B, K]
+        return reward[:, None] + gamma * (1.0 - terminated.float())[:, None] * q_tot_next
+
+
+class QLearner:
+    """The online and target networks, the optimiser and one TD update."""
+
+    def __init__(self, cfg: QMIXConfig, n_agents: int, obs_size: int, state_size: int, n_actions: int):
+        self.cfg, self.n_agents, self.n_actions = cfg, n_agents, n_actions
+        self.device = torch.device(cfg.device)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(cfg.seed)
+            self.agent = AgentNet(obs_size, n_agents, n_actions, cfg.hidden_sizes).to(self.device)
+            self.mixer = build_mixer(cfg.mixer, n_agents, state_size, cfg.mixer_embed_dim).to(self.device)
+        self.target_agent = copy.deepcopy(self.agent)
+        self.target_mixer = copy.deepcopy(self.mixer)
+        for p in (*self.target_agent.parameters(), *self.target_mixer.parameters()):
+            p.requires_grad_(False)
+        self.params = [*self.agent.parameters(), *self.mixer.parameters()]
+        # fused: one kernel for all parameters (about 1.3x faster updates on CPU)
+        self.optimizer = torch.optim.Adam(self.params, lr=cfg.lr, fused=True)
+        self.updates = 0
+
+    def greedy(self, obs: np.ndarray) -> np.ndarray:
+        """obs [E, N, D] -> greedy actions [E, N]: each agent on its own observation."""
+        with torch.no_grad():
+            q = self.agent(torch.as_tensor(obs, device=self.device))
+        return q.argmax(dim=-1).cpu().numpy()
+
+    def act(self, obs: np.ndarray, epsilon: float, rng: np.random.Generator) -> np.ndarray:
+        greedy = self.greedy(obs)
+        # both draws happen whatever epsilon is, so the random stream never depends on it
+        explore = rng.random(greedy.shape) < epsilon
+        random_a = rng.integers(0, self.n_actions, greedy.shape)
+        return np.where(explore, random_a, greedy)
+
+    def update(self, obs, state, action, reward, next_obs, next_state, terminated) -> tuple[float, float]:
+        """One TD step on a batch (tensors on the device); returns (loss, mean Q_tot)."""
+        cfg = self.cfg
+        y = double_q_targets(self.agent, self.target_agent, self.target_mixer, next_obs, next_state,
+                             reward * cfg.reward_scale, terminated, cfg.gamma)  # fmt: skip
+        q_taken = self.agent(obs).gather(-1, action.long().unsqueeze(-1)).squeeze(-1)  # [B, N]
+        q_tot = self.mixer(q_taken, state)  # [B, K]
+        loss = nn.functional.mse_loss(q_tot, y)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        nn.utils.clip_grad_norm_(self.params, cfg.grad_clip)
+        self.optimizer.step()
+        self.updates += 1
+        if cfg.tau > 0:
+            with torch.no_grad():
+                for net, tgt in ((self.agent, self.target_agent), (self.mixer, self.target_mixer)):
+                    for p, tp in zip(net.parameters(), tgt.parameters()):
+                        tp.lerp_(p, cfg.tau)
+        elif self.updates % cfg.target_update_interval == 0:
+            self.sync_target()
+        return float(loss.detach()), float(q_tot.detach().mean())
+
+    def sync_target(self) -> None:
+        self.target_agent.load_state_dict(self.agent.state_dict())
+        self.target_mixer.load_state_dict(self.mixer.state_dict())
+
+    def state_dict(self) -> dict:
+        return {
+            "agent": self.agent.state_dict(),
+            "mixer": self.mixer.state_dict(),
+            "target_agent": self.target_agent.state_dict(),
+            "target_mixer": self.target_mixer.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "updates": self.updates,
+        }
+
+    def load_state_dict(self, sd: dict) -> None:
+        self.agent.load_state_dict(sd["agent"])
+        self.mixer.load_state_dict(sd["mixer"])
+        self.target_agent.load_state_dict(sd["target_agent"])
+        self.target_mixer.load_state_dict(sd["target_mixer"])
+        self.optimizer.load_state_dict(sd["optimizer"])
+        self.updates = int(sd["updates"])
+
+
+# ---------------------------------------------------------------------------------------------
+def _rng(seed: int, stream: int) -> np.random.Generator:
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(seed), stream])))
+
+
+class Trainer:
+    """Everything a run is: learner, replay, environments, counters, RNGs. `state_dict` is a checkpoint."""
+
+    def __init__(self, cfg: QMIXConfig, venv: VecEnv):
+        self.cfg, self.venv = cfg.validate(), venv
+        self.learner = QLearner(cfg, venv.n_agents, venv.obs_size, venv.state_size, venv.n_actions)
+        self.replay = ReplayBuffer(cfg.buffer_size, venv.replay_fields, venv.n_agents)
+        self.act_rng, self.sample_rng = _rng(cfg.seed, 1), _rng(cfg.seed, 2)
+        self.env_steps = 0
+        self.episodes = 0
+        self.update_credit = 0.0
+        self.best_score = -math.inf
+        self.wall_s = 0.0  # training time over all sessions of the run
+        self.recent_losses: list[tuple[float, float]] = []
+        self.recent_episodes: list[dict] = []  # the last finished episodes' stats, for the curves
+        self.interrupted = False  # set by `train` when Ctrl-C stopped it
+
+    @property
+    def epsilon(self) -> float:
+        return linear_epsilon(self.cfg, self.env_steps)
+
+    def iterate(self) -> list[dict]:
+        """One batched environment step and the updates it earns; returns the finished episodes."""
+        cfg, venv = self.cfg, self.venv
+        actions = self.learner.act(venv.obs, self.epsilon, self.act_rng)
+        out = venv.step(actions)
+        self.replay.add(out.rows)
+        self.env_steps += out.env_steps
+        self.episodes += len(out.finished)
+        self.recent_episodes = (self.recent_episodes + out.finished)[-max(venv.n_envs, 10) :]
+        if self.env_steps >= cfg.learning_starts and self.replay.size >= cfg.batch_size:
+            self.update_credit += out.env_steps * cfg.updates_per_env_step
+            n = int(self.update_credit)
+            self.update_credit -= n
+            if n:
+                self._updates(n)
+        return out.finished
+
+    def _updates(self, n: int) -> None:
+        """n updates; their batches are sampled and decoded together (one observer call)."""
+        cfg, dev = self.cfg, self.learner.device
+        rows = self.replay.sample(n * cfg.batch_size, self.sample_rng)
+        obs, state, next_obs, next_state = self.venv.decode(rows)
+        t = lambda a: torch.as_tensor(np.ascontiguousarray(a), device=dev)  # noqa: E731
+        tensors = [t(obs), t(state), t(rows["action"]), t(rows["reward"]), t(next_obs), t(next_state), t(rows["terminated"])]
+        B = cfg.batch_size
+        for k in range(n):
+            self.recent_losses.append(self.learner.update(*(x[k * B : (k + 1) * B] for x in tensors)))
+
+    def pop_losses(self) -> tuple[float | None, float | None]:
+        if not self.recent_losses:
+            return None, None
+        loss, q = np.mean(self.recent_losses, axis=0)
+        self.recent_losses = []
+        return float(loss), float(q)
+
+    def state_dict(self, with_replay: bool = True) -> dict:
+        sd = {
+            "format": "rlhab-qmix",
+            "version": 1,
+            "config": self.cfg.to_dict(),
+            "spec": policy_spec(self.venv),
+            "learner": self.learner.state_dict(),
+            "counters": {"env_steps": self.env_steps, "episodes": self.episodes, "update_credit": self.update_credit,
+                         "best_score": self.best_score, "wall_s": self.wall_s, "epsilon": self.epsilon,
+                         "recent_episodes": self.recent_episodes, "recent_losses": self.recent_losses},  # fmt: skip
+            "rng": {"act": self.act_rng.bit_generator.state, "sample": self.sample_rng.bit_generator.state},
+            "env": self.venv.state_dict(),
+        }
+        if with_replay:
+            sd["replay"] = self.replay.state_dict()
+        return sd
+
+    def load_state_dict(self, sd: dict) -> None:
+        self.learner.load_state_dict(sd["learner"])
+        c = sd["counters"]
+        self.env_steps, self.episodes = int(c["env_steps"]), int(c["episodes"])
+        self.update_credit, self.best_score, self.wall_s = float(c["update_credit"]), float(c["best_score"]), float(c["wall_s"])
+        self.recent_episodes = [dict(e) for e in c["recent_episodes"]]
+        self.recent_losses = [tuple(x) for x in c["recent_losses"]]
+        self.act_rng.bit_generator.state = sd["rng"]["act"]
+        self.sample_rng.bit_generator.state = sd["rng"]["sample"]
+        self.venv.load_state_dict(sd["env"])
+        self.replay.load_state_dict(sd["replay"])
+
+
+def policy_spec(venv: VecEnv) -> dict:
+    return {"agent_names": list(venv.agent_names), "n_agents": venv.n_agents, "obs_size": venv.obs_size,
+            "state_size": venv.state_size, "n_actions": venv.n_actions}  # fmt: skip
+
+
+# ---------------------------------------------------------------------------------------------
+class StopFlag:
+    """Ctrl-C (SIGINT) during training asks the loop to stop at the end of the iteration, so a
+    checkpoint can be written from a consistent state; a second Ctrl-C interrupts at once."""
+
+    def __init__(self):
+        self.set = False
+        self._previous = None
+
+    def __enter__(self) -> "StopFlag":
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.getsignal(signal.SIGINT)
+            signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum, frame) -> None:
+        if self.set:
+            raise KeyboardInterrupt
+        self.set = True
+
+    def __exit__(self, *exc) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+
+
+@dataclass
+class Callbacks:
+    """Hooks of a run (all optional): `on_log(trainer, row)` every log interval, `on_eval(trainer)`
+    -> score (higher is better) every eval interval, `on_checkpoint(trainer, is_best)`."""
+
+    on_log: Callable[["Trainer", dict], None] | None = None
+    on_eval: Callable[["Trainer"], dict] | None = None
+    on_checkpoint: Callable[["Trainer", bool], None] | None = None
+    on_progress: Callable[["Trainer", dict], None] | None = None
+
+
+def _crossed(before: int, after: int, interval: int) -> bool:
+    return after // interval > before // interval
+
+
+def train(cfg: QMIXConfig, venv: VecEnv, callbacks: Callbacks | None = None, trainer: Trainer | None = None) -> Trainer:
+    """Run (or continue, given a restored `trainer`) until cfg.total_steps environment steps.
+
+    Returns the trainer; `trainer.interrupted` tells whether Ctrl-C stopped it early (a last
+    checkpoint was written through `on_checkpoint` either way).
+    """
+    cb = callbacks or Callbacks()
+    tr = trainer or Trainer(cfg, venv)
+    tr.interrupted = False
+    with StopFlag() as stop:
+        t0, wall0 = time.perf_counter(), tr.wall_s
+        while tr.env_steps < cfg.total_steps and not stop.set:
+            before = tr.env_steps
+            tr.iterate()
+            recent = tr.recent_episodes
+            tr.wall_s = wall0 + time.perf_counter() - t0
+            last = tr.env_steps >= cfg.total_steps
+            if cb.on_progress:
+                cb.on_progress(tr, _episode_means(recent))
+            if cb.on_log and (_crossed(before, tr.env_steps, cfg.log_interval_steps) or last):
+                loss, q = tr.pop_losses()
+                cb.on_log(tr, {**_episode_means(recent, "charts/"), "charts/epsilon": tr.epsilon,
+                               "losses/td_loss": loss, "losses/q_mean": q})  # fmt: skip
+            is_best = False
+            if cb.on_eval and (_crossed(before, tr.env_steps, cfg.eval_interval_steps) or last):
+                score = cb.on_eval(tr)
+                if score > tr.best_score:
+                    tr.best_score, is_best = score, True
+            if cb.on_checkpoint and (_crossed(before, tr.env_steps, cfg.checkpoint_interval_steps) or last or is_best):
+                cb.on_checkpoint(tr, is_best)
+        if stop.set:
+            tr.interrupted = True
+            if cb.on_checkpoint:
+                cb.on_checkpoint(tr, False)
+    return tr
+
+
+def _episode_means(recent: list[dict], prefix: str = "") -> dict:
+    if not recent:
+        return {}
+    return {prefix + k: float(np.mean([r[k] for r in recent])) for k in recent[0]}
+
+
+# ---------------------------------------------------------------------------------------------
+def train_qmix(env_fn: Callable[[], object], cfg: QMIXConfig):
+    """Train on any PettingZoo ParallelEnv (Discrete actions, Box observations, `state()`).
+
+    `env_fn()` makes a fresh env; cfg.num_envs copies are stepped side by side. Returns the
+    greedy decentralised `QMIXPolicy`.
+    """
+    from rlhab.marl.policy import QMIXPolicy
+
+    cfg = cfg.validate()
+    if cfg.decision_interval_steps != 1:
+        raise RlhabError("train_qmix: decision_interval_steps must be 1 on a PettingZoo env (actions are not held there)")
+    venv = ParallelVecEnv(env_fn, cfg.num_envs, cfg.seed)
+    tr = train(cfg, venv)
+    return QMIXPolicy.from_trainer(tr)

@@ -1,0 +1,62 @@
+"""A ring replay buffer of named, compact fields.
+
+What a transition (one decision) holds is chosen by the environment adaptor (`rlhab.marl.vec`):
+for rlhab's own environment the balloons' positions and altitudes before and after, and the time,
+from which observations and the global state are recomputed at sampling time (6 agents: 163
+bytes a transition, against 12.5 kB for float32 observations and states before and after; 1e6
+transitions of 11 agents take 288 MB); for a generic PettingZoo env the observations and states. Actions, the team
+reward and the termination flag (truncation is not stored: it bootstraps) are added here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+FieldSpec = dict[str, tuple[tuple[int, ...], np.dtype]]
+
+
+class ReplayBuffer:
+    def __init__(self, capacity: int, fields: FieldSpec, n_agents: int):
+        self.capacity = int(capacity)
+        spec: FieldSpec = dict(fields)
+        spec["action"] = ((n_agents,), np.dtype(np.int8))
+        spec["reward"] = ((), np.dtype(np.float32))
+        spec["terminated"] = ((), np.dtype(np.bool_))
+        self.spec = spec
+        self.data = {k: np.zeros((self.capacity, *shape), dtype=dt) for k, (shape, dt) in spec.items()}
+        self.pos = 0
+        self.size = 0
+
+    def bytes_per_transition(self) -> int:
+        return sum(int(np.prod(shape, dtype=np.int64)) * np.dtype(dt).itemsize for shape, dt in self.spec.values())
+
+    def add(self, rows: dict[str, np.ndarray]) -> None:
+        """Append a batch of transitions: each field [n, ...]."""
+        n = len(rows["reward"])
+        idx = (self.pos + np.arange(n)) % self.capacity
+        for k, arr in self.data.items():
+            arr[idx] = rows[k]
+        self.pos = int((self.pos + n) % self.capacity)
+        self.size = int(min(self.size + n, self.capacity))
+
+    def sample(self, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        idx = rng.integers(0, self.size, n)
+        return {k: arr[idx] for k, arr in self.data.items()}
+
+    # ---- checkpoints: torch tensors only, so torch.load(weights_only=True) reads them -----------
+    def state_dict(self) -> dict:
+        # the ring's order is kept as is: only the filled part is written
+        return {
+            "capacity": self.capacity,
+            "pos": self.pos,
+            "size": self.size,
+            "fields": {k: torch.from_numpy(np.ascontiguousarray(arr[: self.size])) for k, arr in self.data.items()},
+        }
+
+    def load_state_dict(self, sd: dict) -> None:
+        if int(sd["capacity"]) != self.capacity or set(sd["fields"]) != set(self.data):
+            raise ValueError("replay checkpoint does not match this buffer's capacity or fields")
+        self.pos, self.size = int(sd["pos"]), int(sd["size"])
+        for k, t in sd["fields"].items():
+            self.data[k][: self.size] = t.numpy()

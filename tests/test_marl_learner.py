@@ -1,0 +1,104 @@
+"""The learner's known traps: double-Q off-by-one, truncation, schedules, replay and config."""
+
+import numpy as np
+import pytest
+import torch
+
+from rlhab.errors import RlhabError
+from rlhab.marl.qmix import QMIXConfig, double_q_targets, linear_epsilon
+from rlhab.marl.replay import ReplayBuffer
+from rlhab.marl.vec import coverage_replay_fields
+from rlhab.profile import QMIXSection
+
+
+def _table_net(at_t, at_t1):
+    """A Q 'network' that returns one table for observations of time t (marked 0) and another for
+    t + 1 (marked 1): a target built from the wrong time step picks the wrong table."""
+
+    def net(obs):
+        return torch.where(obs[..., :1] > 0.5, at_t1, at_t)
+
+    return net
+
+
+def test_double_q_target_takes_argmax_from_online_and_value_from_target_at_t_plus_1():
+    # one sample, two agents, three actions
+    online_t = torch.tensor([[[9.0, 0.0, 0.0], [9.0, 0.0, 0.0]]])  # misleading: time t
+    online_t1 = torch.tensor([[[0.0, 5.0, 1.0], [2.0, 0.0, 3.0]]])  # argmax: agent 0 -> 1, agent 1 -> 2
+    target_t = torch.tensor([[[100.0, 100.0, 100.0], [100.0, 100.0, 100.0]]])
+    target_t1 = torch.tensor([[[7.0, 4.0, 10.0], [6.0, 20.0, 1.5]]])  # its own max would be 10 and 20
+    next_obs = torch.ones(1, 2, 1)  # marked t + 1
+    y = double_q_targets(_table_net(online_t, online_t1), _table_net(target_t, target_t1), lambda q, s: q.sum(1, keepdim=True),
+                         next_obs, torch.zeros(1, 1), torch.tensor([1.0]), torch.tensor([False]), gamma=0.5)
+    # Q'_0[1] + Q'_1[2] = 4 + 1.5 = 5.5 ; y = 1 + 0.5 * 5.5
+    assert y.shape == (1, 1)
+    assert y.item() == pytest.approx(1.0 + 0.5 * 5.5)
+
+
+def test_truncation_bootstraps_and_termination_does_not():
+    q = torch.tensor([[[2.0, 8.0]]])
+    net = lambda obs: q.expand(obs.shape[0], 1, 2)  # noqa: E731
+    mix = lambda qs, s: qs  # noqa: E731
+    obs = torch.zeros(2, 1, 1)
+    y = double_q_targets(net, net, mix, obs, torch.zeros(2, 1), torch.tensor([3.0, 3.0]), torch.tensor([False, True]), gamma=0.9)
+    assert y[:, 0].tolist() == pytest.approx([3.0 + 0.9 * 8.0, 3.0])
+
+
+def test_epsilon_falls_linearly_then_stays():
+    cfg = QMIXConfig(epsilon_start=1.0, epsilon_end=0.05, epsilon_decay_steps=1000)
+    assert linear_epsilon(cfg, 0) == 1.0
+    assert linear_epsilon(cfg, 500) == pytest.approx(0.525)
+    assert linear_epsilon(cfg, 1000) == pytest.approx(0.05)
+    assert linear_epsilon(cfg, 10**9) == pytest.approx(0.05)
+
+
+def test_replay_bytes_per_transition_are_what_a_million_eleven_agent_steps_need():
+    # 6 float32 arrays per agent (x, y, alt before and after) + float64 time + int8 action per
+    # agent + float32 reward + bool terminated
+    six = ReplayBuffer(1, coverage_replay_fields(6), 6)
+    assert six.bytes_per_transition() == 6 * 6 * 4 + 8 + 6 + 4 + 1 == 163
+    eleven = ReplayBuffer(1, coverage_replay_fields(11), 11)
+    assert eleven.bytes_per_transition() == 288  # 1e6 transitions: 288 MB
+
+
+def test_replay_ring_overwrites_the_oldest_and_round_trips():
+    buf = ReplayBuffer(5, {"v": ((), np.dtype(np.float32))}, n_agents=2)
+    for k in range(3):
+        n = 2
+        buf.add({"v": np.arange(n) + 10 * k, "action": np.zeros((n, 2)), "reward": np.full(n, k), "terminated": np.zeros(n, bool)})
+    assert buf.size == 5 and buf.pos == 1
+    assert sorted(buf.data["v"].tolist()) == [1, 10, 11, 20, 21]  # 0 was overwritten by 21
+    other = ReplayBuffer(5, {"v": ((), np.dtype(np.float32))}, n_agents=2)
+    other.load_state_dict(buf.state_dict())
+    assert other.pos == buf.pos and other.size == buf.size
+    a, b = buf.sample(7, np.random.default_rng(3)), other.sample(7, np.random.default_rng(3))
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_config_has_the_profile_sections_fields_and_defaults():
+    section = QMIXSection()
+    cfg = QMIXConfig()
+    for name, value in section.model_dump().items():
+        if name == "decision_interval_steps":  # a generic env's steps are decisions: 1; rlhab's: 10 minutes
+            assert (cfg.decision_interval_steps, value) == (1, 10)
+            continue
+        assert getattr(cfg, name) == value, name
+    for name in ("mixer", "total_steps", "lr", "batch_size", "buffer_size", "gamma", "epsilon_start", "epsilon_end",
+                 "epsilon_decay_steps", "target_update_interval", "hidden_sizes", "seed", "updates_per_env_step"):
+        assert hasattr(cfg, name)
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [({"mixer": "sum"}, "allowed: qmix, vdn, none"), ({"gamma": 1.5}, "qmix.gamma"), ({"updates_per_env_step": 0}, "must be > 0"),
+     ({"device": "tpu"}, "allowed: cpu, cuda")],
+)
+def test_bad_config_is_one_clear_error(change, message):
+    with pytest.raises(RlhabError, match=message):
+        QMIXConfig(**change).validate()
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="CUDA present")
+def test_cuda_without_cuda_is_a_clear_error():
+    with pytest.raises(RlhabError, match="--device cuda: CUDA is not available"):
+        QMIXConfig(device="cuda").validate()
