@@ -99,3 +99,20 @@ def test_a_folder_that_is_not_a_training_run_is_one_line(shared_winds, tmp_path)
     (tmp_path / "empty").mkdir()
     r = CliRunner().invoke(app, ["evaluate", "--run", str(tmp_path / "empty")])
     assert r.exit_code == 2 and "no best checkpoint (has: none)" in " ".join(r.output.split())
+
+
+def test_animate_writes_the_evaluated_episode_zero_as_a_gif(shared_winds, trained, tmp_path):
+    from PIL import Image
+
+    gif = tmp_path / "qmix.gif"
+    r = CliRunner().invoke(app, ["evaluate", "--run", str(trained), "-n", "2", "--out", str(tmp_path / "ev"), "--animate", str(gif)])
+    assert r.exit_code == 0, r.output
+    with Image.open(gif) as im:
+        assert im.format == "GIF" and im.n_frames > 1
+
+
+def test_animate_needs_a_gif_name_before_anything_runs(shared_winds, trained, tmp_path):
+    r = CliRunner().invoke(app, ["evaluate", "--run", str(trained), "--out", str(tmp_path / "ev"), "--animate", str(tmp_path / "a.png")])
+    assert r.exit_code == 2
+    assert "must end in .gif" in r.output
+    assert not (tmp_path / "ev").exists()

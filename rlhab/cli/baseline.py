@@ -7,7 +7,18 @@ from typing import Optional
 
 import typer
 
-from rlhab.cli.common import ProfileOpt, SetOpt, console, err_console, fail, guarded, load_profile_cli
+from rlhab.cli.common import (
+    ProfileOpt,
+    SetOpt,
+    check_gif,
+    console,
+    err_console,
+    guarded,
+    load_profile_cli,
+    print_summary,
+    progress_columns,
+    write_animation,
+)
 
 
 def register(app: typer.Typer) -> None:
@@ -24,18 +35,14 @@ def register(app: typer.Typer) -> None:
         animate: Optional[Path] = typer.Option(None, "--animate", help="also write episode 0 as an animated GIF (e.g. out.gif)"),
     ) -> None:
         """Voronoi partition + Lloyd's relaxation waypoints with greedy forecast-only altitude control."""
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-        from rich.table import Table
+        from rich.progress import Progress
 
         from rlhab.baseline import run_baseline
-        from rlhab.metrics import METRIC_COLUMNS
 
         prof = load_profile_cli(profile, set_)
-        if animate is not None and animate.suffix.lower() != ".gif":
-            fail(f"--animate {animate}: the file name must end in .gif")
+        check_gif(animate)
         run_dir: list[Path] = []
-        columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
-        with Progress(*columns, console=err_console, transient=False) as bar:
+        with Progress(*progress_columns(), console=err_console, transient=False) as bar:
             task = bar.add_task(f"baseline {prof.agents} agents: loading winds", total=None)
 
             def started(folder: Path, total: int) -> None:
@@ -53,20 +60,8 @@ def register(app: typer.Typer) -> None:
                 raise
 
         console.print(f"baseline: {prof.name}, {prof.agents} agents, {episodes} episodes of seed {result.rows[0]['seed']}", highlight=False)
-        table = Table()
-        table.add_column("metric")
-        table.add_column("mean ± std", justify="right")
-        table.add_column("median", justify="right")
-        for name in METRIC_COLUMNS:
-            s = result.summary[name]
-            fmt = "{:,.0f}" if name == "episode_reward" else "{:.3f}" if s["mean"] < 10 else "{:.1f}"
-            table.add_row(name, f"{fmt.format(s['mean'])} ± {fmt.format(s['std'])}", fmt.format(s["median"]))
-        console.print(table)
+        print_summary(result.summary)
         rate = 60.0 * episodes / result.wall_s if result.wall_s > 0 else float("inf")
         console.print(f"{result.wall_s:.1f} s ({rate:.0f} episodes/min); run written to {result.run_dir}", highlight=False)
         if animate is not None:
-            from rlhab.report.animate import animate_episode
-            from rlhab.runs import load_run
-
-            run = load_run(result.run_dir)
-            console.print(f"animation of episode 0 written to {animate_episode(run.trajectories(), run.profile, animate, episode=0)}", highlight=False)
+            write_animation(result.run_dir, animate)

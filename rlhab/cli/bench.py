@@ -15,7 +15,7 @@ def register(app: typer.Typer) -> None:
     @guarded
     def bench(
         json_: bool = typer.Option(False, "--json", help="print one JSON object"),
-        only: Optional[list[str]] = typer.Option(None, "--only", help="run just these benchmarks (sim, baseline, train)"),
+        only: Optional[list[str]] = typer.Option(None, "--only", help="run just these benchmarks (sim, baseline, train, report)"),
         quick: bool = typer.Option(False, "--quick", help="short timings, for a smoke run"),
     ) -> None:
         """Measure simulator agent-steps/s (and the other hot paths) on this machine."""

@@ -54,3 +54,42 @@ def load_profile_cli(profile: str, sets: Optional[list[str]]):
 
 def is_tty() -> bool:
     return sys.stderr.isatty()
+
+
+def progress_columns() -> tuple:
+    """The columns of every episode-steps progress bar."""
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    return (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
+
+
+def print_summary(summary: dict) -> None:
+    """Mean ± std and median of every metric (the `rlhab baseline` / `rlhab evaluate` table)."""
+    from rich.table import Table
+
+    from rlhab.metrics import METRIC_COLUMNS
+
+    table = Table()
+    table.add_column("metric")
+    table.add_column("mean ± std", justify="right")
+    table.add_column("median", justify="right")
+    for name in METRIC_COLUMNS:
+        s = summary[name]
+        fmt = "{:,.0f}" if name == "episode_reward" else "{:.3f}" if s["mean"] < 10 else "{:.1f}"
+        table.add_row(name, f"{fmt.format(s['mean'])} ± {fmt.format(s['std'])}", fmt.format(s["median"]))
+    console.print(table)
+
+
+def check_gif(animate) -> None:
+    if animate is not None and animate.suffix.lower() != ".gif":
+        fail(f"--animate {animate}: the file name must end in .gif")
+
+
+def write_animation(run_dir, animate) -> None:
+    """Render episode 0 of a finished run folder as a GIF and say where it went."""
+    from rlhab.report.animate import animate_episode
+    from rlhab.runs import load_run
+
+    run = load_run(run_dir)
+    path = animate_episode(run.trajectories(), run.profile, animate, episode=0)
+    console.print(f"animation of episode 0 written to {path}", highlight=False)

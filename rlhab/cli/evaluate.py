@@ -7,7 +7,7 @@ from typing import Optional
 
 import typer
 
-from rlhab.cli.common import console, err_console, guarded
+from rlhab.cli.common import check_gif, console, err_console, guarded, print_summary, progress_columns, write_animation
 
 
 def register(app: typer.Typer) -> None:
@@ -22,16 +22,15 @@ def register(app: typer.Typer) -> None:
         batch_size: int = typer.Option(128, "--batch-size", help="episodes simulated at once (results do not depend on it)"),
         grid_km: float = typer.Option(5.0, "--grid-km", help="cell size of the coverage metrics' grid"),
         device: str = typer.Option("cpu", "--device", help="cpu or cuda"),
+        animate: Optional[Path] = typer.Option(None, "--animate", help="also write episode 0 as an animated GIF (e.g. out.gif)"),
     ) -> None:
         """Score a trained policy on the same episodes and files as rlhab baseline (episodes.csv, JSON, trajectories.nc)."""
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-        from rich.table import Table
+        from rich.progress import Progress
 
         from rlhab.marl.evaluate import evaluate_run
-        from rlhab.metrics import METRIC_COLUMNS
 
-        columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
-        with Progress(*columns, console=err_console) as bar:
+        check_gif(animate)
+        with Progress(*progress_columns(), console=err_console) as bar:
             task = bar.add_task("evaluate (episode-steps)", total=None)
 
             def progress(k: int) -> None:
@@ -41,16 +40,10 @@ def register(app: typer.Typer) -> None:
 
             result = evaluate_run(run, checkpoint, episodes, seed, out, batch_size, grid_km, device, progress)
         console.print(f"evaluate: {run} ({checkpoint}), {episodes} episodes of seed {result.rows[0]['seed']}", highlight=False)
-        table = Table()
-        table.add_column("metric")
-        table.add_column("mean ± std", justify="right")
-        table.add_column("median", justify="right")
-        for name in METRIC_COLUMNS:
-            s = result.summary[name]
-            fmt = "{:,.0f}" if name == "episode_reward" else "{:.3f}" if s["mean"] < 10 else "{:.1f}"
-            table.add_row(name, f"{fmt.format(s['mean'])} ± {fmt.format(s['std'])}", fmt.format(s["median"]))
-        console.print(table)
+        print_summary(result.summary)
         console.print(f"{result.wall_s:.1f} s; run written to {result.run_dir}", highlight=False)
+        if animate is not None:
+            write_animation(result.run_dir, animate)
 
 
 def _steps(run: Path) -> int:
