@@ -86,45 +86,52 @@ class Observer:
         d_goal, pair = distances_km(x, y)
         inside = d_goal <= R
         band = self.hi - self.lo
+        # features are written straight into their slices of the output (no stacking copies)
+        obs = np.empty((E, N, 6 + 3 * L + 5 * (N - 1)), dtype=np.float32)
+        own, wind = obs[..., :6], obs[..., 6 : 6 + 3 * L].reshape(E, N, L, 3)
 
-        alt_n = ((h - self.lo) / band).astype(np.float32)
-        x_n = np.clip((x / R + 1.0) / 2.0, 0.0, 1.0).astype(np.float32)
-        y_n = np.clip((y / R + 1.0) / 2.0, 0.0, 1.0).astype(np.float32)
-        dist_n = np.clip(d_goal / R, 0.0, 2.0).astype(np.float32)
-        bearing_n = ((np.arctan2(-x, -y) % (2 * np.pi)) / (2 * np.pi)).astype(np.float32)
-        inside_f = inside.astype(np.float32)
+        alt_n, x_n, y_n, inside_f, dist_n, bearing_n = (own[..., k] for k in range(6))
+        np.divide(h - self.lo, band, out=alt_n, casting="same_kind")
+        np.clip((x / R + 1.0) / 2.0, 0.0, 1.0, out=x_n, casting="same_kind")
+        np.clip((y / R + 1.0) / 2.0, 0.0, 1.0, out=y_n, casting="same_kind")
+        inside_f[...] = inside
+        np.clip(d_goal / R, 0.0, 2.0, out=dist_n, casting="same_kind")
+        np.divide(np.arctan2(-x, -y) % (2 * np.pi), 2 * np.pi, out=bearing_n, casting="same_kind")
 
         # wind column: forecast at the balloon's position and time, on the observation levels
         lat, lon = self.sim.latlon(state)
         uv, out_fc = self.sim.winds.forecast.column(state.time_s[:, None], lat, lon, self.column_cache)  # [E, N, L]
         home = (-x - 1j * y).astype(np.complex64)  # direction to the centre, as u + i v
         home = home / np.maximum(np.abs(home), 1e-9).astype(np.float32)
-        rel = np.abs(np.angle(uv * np.conj(home)[..., None])) / np.pi  # [E, N, L]
-        rel_alt = np.clip(0.5 + (self.levels_km[None, None, :] - h[..., None].astype(np.float32)) / (2 * band), 0.0, 1.0)
-        speed = np.clip(np.abs(uv) / self.speed_scale, 0.0, 1.0)
-        wind = np.stack([rel_alt, rel.astype(np.float32), speed], axis=-1).reshape(E, N, 3 * L)
+        np.clip(0.5 + (self.levels_km[None, None, :] - h[..., None].astype(np.float32)) / (2 * band), 0.0, 1.0, out=wind[..., 0])
+        np.divide(np.abs(np.angle(uv * np.conj(home)[..., None])), np.pi, out=wind[..., 1], casting="same_kind")
+        np.clip(np.abs(uv) / self.speed_scale, 0.0, 1.0, out=wind[..., 2])
 
-        own = np.stack([alt_n, x_n, y_n, inside_f, dist_n, bearing_n], axis=-1)  # [E, N, 6]
         if N > 1:
             o = self.others
-            mate_d = np.clip(np.take_along_axis(pair, np.broadcast_to(o, (E, N, N - 1)), axis=-1) / (2 * R), 0.0, 1.0)
-            mates = np.stack(
-                [x_n[:, o], y_n[:, o], mate_d.astype(np.float32), alt_n[:, o], dist_n[:, o]], axis=-1
-            ).reshape(E, N, 5 * (N - 1))
-            obs = np.concatenate([own, wind, mates], axis=-1)
-        else:
-            obs = np.concatenate([own, wind], axis=-1)
+            mates = obs[..., 6 + 3 * L :].reshape(E, N, N - 1, 5)
+            mates[..., 0] = x_n[:, o]
+            mates[..., 1] = y_n[:, o]
+            pair_o = np.take_along_axis(pair, np.broadcast_to(o, (E, N, N - 1)), axis=-1)
+            np.clip(pair_o / (2 * R), 0.0, 1.0, out=mates[..., 2], casting="same_kind")
+            mates[..., 3] = alt_n[:, o]
+            mates[..., 4] = dist_n[:, o]
 
         mean_sep, n_in = mean_pairwise_inside_km(pair, inside)
         dispersion = np.where(n_in >= 2, np.minimum(mean_sep / self.d_target, 1.0), 0.0)
-        per_agent = np.concatenate(
-            [np.stack([alt_n, x_n, y_n, dist_n, inside_f, bearing_n], axis=-1), wind], axis=-1
-        ).reshape(E, N * (6 + 3 * L))
-        team = np.stack([np.full(E, 0.5), np.full(E, 0.5), n_in / N, dispersion], axis=-1).astype(np.float32)
-        gstate = np.concatenate([per_agent, team], axis=-1)
+        gstate = np.empty((E, N * (6 + 3 * L) + 4), dtype=np.float32)
+        per_agent = gstate[:, : N * (6 + 3 * L)].reshape(E, N, 6 + 3 * L)
+        per_agent[..., :3] = own[..., :3]  # altitude, x, y
+        per_agent[..., 3] = dist_n  # the state's order: distance before the inside flag
+        per_agent[..., 4] = inside_f
+        per_agent[..., 5] = bearing_n
+        per_agent[..., 6:] = obs[..., 6 : 6 + 3 * L]
         coverage = n_in / N
+        gstate[:, -4:-2] = 0.5  # the goal, the frame's origin
+        gstate[:, -2] = coverage
+        gstate[:, -1] = dispersion
         return Observed(
-            obs=obs.astype(np.float32, copy=False),
+            obs=obs,
             state=gstate,
             outside_data=out_fc,
             distance_km=d_goal,

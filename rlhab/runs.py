@@ -145,14 +145,10 @@ def write_run(run_dir: Path, kind: str, controller: str, profile: Profile, traj:
     return run_dir
 
 
-@dataclass(frozen=True)
-class Run:
-    """A finished run folder: its metadata, profile and per-episode rows."""
+class RunMeta:
+    """What every run folder's run.json says about it (mixed into `Run` and training runs)."""
 
-    dir: Path
     meta: dict
-    profile: Profile
-    rows: list[dict]
 
     @property
     def kind(self) -> str:
@@ -161,6 +157,16 @@ class Run:
     @property
     def controller(self) -> str:
         return self.meta.get("controller", "")
+
+
+@dataclass(frozen=True)
+class Run(RunMeta):
+    """A finished run folder: its metadata, profile and per-episode rows."""
+
+    dir: Path
+    meta: dict
+    profile: Profile
+    rows: list[dict]
 
     def trajectories(self):
         """The trajectories as an xarray Dataset, read into memory (the file is closed again)."""

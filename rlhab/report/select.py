@@ -23,7 +23,7 @@ import yaml
 
 from rlhab.errors import RlhabError, StoreError
 from rlhab.profile import Profile, load_profile
-from rlhab.runs import Run, find_runs, load_run
+from rlhab.runs import Run, RunMeta, find_runs, load_run
 from rlhab.store import Store, validate_name
 
 ENV_SECTIONS = ("agents", "region", "episode", "winds", "dynamics", "reward")  # what shapes an episode
@@ -32,19 +32,11 @@ TRAIN_KIND = "train"
 
 
 @dataclass(frozen=True)
-class TrainRun:
+class TrainRun(RunMeta):
     """A training run folder: run.json and metrics.csv (it has no episodes, so it is not a `Run`)."""
 
     dir: Path
     meta: dict
-
-    @property
-    def kind(self) -> str:
-        return self.meta.get("kind", "")
-
-    @property
-    def controller(self) -> str:
-        return self.meta.get("controller", "")
 
 
 def read_meta(run_dir: Path) -> dict:
