@@ -16,8 +16,17 @@ from rich.markup import escape
 
 from rlhab.errors import RlhabError
 
-console = Console()
-err_console = Console(stderr=True)
+def _width(stream) -> int | None:
+    """Terminal width on a terminal; 120 columns when piped, so tables are not cut at 80."""
+    import os
+
+    if os.environ.get("COLUMNS", "").isdigit():
+        return int(os.environ["COLUMNS"])
+    return None if stream.isatty() else 120
+
+
+console = Console(width=_width(sys.stdout))
+err_console = Console(stderr=True, width=_width(sys.stderr))
 
 ProfileOpt = typer.Option("six_agents.yaml", "--profile", "-p", help="bundled profile name or a YAML path")
 SetOpt = typer.Option(None, "--set", help="override a profile key, e.g. --set episode.steps=100 (repeatable)")
