@@ -42,7 +42,7 @@ def register(app: typer.Typer) -> None:
         prof = load_profile_cli(profile, set_)
         check_gif(animate)
         run_dir: list[Path] = []
-        with Progress(*progress_columns(), console=err_console, transient=False) as bar:
+        with Progress(*progress_columns(), console=err_console, transient=True) as bar:
             task = bar.add_task(f"baseline {prof.agents} agents: loading winds", total=None)
 
             def started(folder: Path, total: int) -> None:

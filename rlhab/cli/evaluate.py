@@ -30,7 +30,7 @@ def register(app: typer.Typer) -> None:
         from rlhab.marl.evaluate import evaluate_run
 
         check_gif(animate)
-        with Progress(*progress_columns(), console=err_console) as bar:
+        with Progress(*progress_columns(), console=err_console, transient=True) as bar:
             task = bar.add_task("evaluate (episode-steps)", total=None)
 
             def progress(k: int) -> None:

@@ -42,7 +42,7 @@ def register(app: typer.Typer) -> None:
         prof = None if resume is not None else load_profile_cli(profile, set_)
         columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn(),
                    TextColumn("{task.fields[info]}"))  # fmt: skip
-        with Progress(*columns, console=err_console) as bar:
+        with Progress(*columns, console=err_console, transient=True) as bar:
             task = bar.add_task("qmix: loading winds", total=None, info="")
             state = {"steps0": None, "wall0": 0.0}
 
