@@ -102,6 +102,20 @@ def utc_now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
 
 
+def new_stamped_dir(base: Path, label: str) -> Path:
+    """base/<label>-<UTC timestamp>[-k]/, created empty and unique (for runs and reports)."""
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    base.mkdir(parents=True, exist_ok=True)
+    for k in range(1000):
+        cand = base / (f"{label}-{stamp}" + (f"-{k}" if k else ""))
+        try:
+            cand.mkdir()
+            return cand
+        except FileExistsError:
+            continue
+    raise StoreError(f"could not create a new folder under {base}")
+
+
 @dataclass(frozen=True)
 class Store:
     """Paths and manifests under one root. Cheap to construct; creates folders on first write."""
@@ -206,17 +220,7 @@ class Store:
         """runs/<kind>/<label>-<UTC timestamp>[-k]/, created empty and unique."""
         validate_name(kind, "run kind")
         label = validate_name(re.sub(r"[^A-Za-z0-9._-]", "-", label).strip("-.") or "run", "run label")
-        stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-        base = self.runs_dir / kind
-        base.mkdir(parents=True, exist_ok=True)
-        for k in range(1000):
-            cand = base / (f"{label}-{stamp}" + (f"-{k}" if k else ""))
-            try:
-                cand.mkdir()
-                return cand
-            except FileExistsError:
-                continue
-        raise StoreError(f"could not create a new run folder under {base}")
+        return new_stamped_dir(self.runs_dir / kind, label)
 
     def list_runs(self, kind: str | None = None) -> list[Path]:
         kinds = [kind] if kind else sorted(p.name for p in self.runs_dir.glob("*") if p.is_dir())

@@ -6,7 +6,7 @@ from typing import Optional
 
 import typer
 
-from rlhab.cli.common import ProfileOpt, SetOpt, console, guarded, load_profile_cli
+from rlhab.cli.common import SetOpt, console, guarded, load_profile_cli
 
 
 def register(app: typer.Typer) -> None:

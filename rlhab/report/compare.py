@@ -14,7 +14,6 @@ report.html present means the report is complete.
 from __future__ import annotations
 
 import csv
-import datetime as _dt
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -22,7 +21,7 @@ from typing import Callable
 import numpy as np
 
 from rlhab import __version__
-from rlhab.errors import RlhabError, StoreError
+from rlhab.errors import RlhabError
 from rlhab.metrics import coverage_heatmap
 from rlhab.report import figures as F
 from rlhab.report.html import report_html
@@ -32,7 +31,7 @@ from rlhab.report.tables import (
     PAIRED_COLUMNS, SUMMARY_COLUMNS, DisplayTable, csv_text, display_tables, episode_rows, paired_rows, summary_rows,
 )
 from rlhab.runs import Run
-from rlhab.store import Store, atomic_write_bytes, atomic_write_json, atomic_write_text, utc_now
+from rlhab.store import Store, atomic_write_bytes, atomic_write_json, atomic_write_text, new_stamped_dir, utc_now
 
 SCATTERS = (  # (file stem, y metric, title)
     ("twr_vs_separation", "separation_ratio_d", "Mean group TWR vs normalised separation ratio"),
@@ -58,17 +57,7 @@ class ReportResult:
 
 def default_report_dir(store: Store, reference: str) -> Path:
     """reports/compare-<reference>-<UTC stamp>[-k]/ under the store, created empty."""
-    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-    base = store.root / "reports"
-    base.mkdir(parents=True, exist_ok=True)
-    for k in range(1000):
-        cand = base / (f"compare-{reference}-{stamp}" + (f"-{k}" if k else ""))
-        try:
-            cand.mkdir()
-            return cand
-        except FileExistsError:
-            continue
-    raise StoreError(f"could not create a new report folder under {base}")
+    return new_stamped_dir(store.root / "reports", f"compare-{reference}")
 
 
 def read_training_metrics(path: Path) -> dict[str, np.ndarray]:
