@@ -102,12 +102,13 @@ def trajectories_from_dataset(ds) -> Trajectories:
     return Trajectories.from_arrays(int(ds.attrs["seed"]), arrays)
 
 
-def _csv_text(rows: list[dict]) -> str:
-    columns = ["episode", "seed", "start_time", *METRIC_COLUMNS]
+def csv_text(rows: list[dict], columns: list[str] | None = None) -> str:
+    """CSV with floats written exactly (repr), columns in the given order then any others."""
+    cols = list(columns or [])
     for row in rows:
-        columns.extend(k for k in row if k not in columns)
+        cols.extend(k for k in row if k not in cols)
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
+    writer = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
     writer.writeheader()
     for row in rows:
         writer.writerow({k: repr(v) if isinstance(v, float) else v for k, v in row.items()})
@@ -125,7 +126,7 @@ def write_run(run_dir: Path, kind: str, controller: str, profile: Profile, traj:
     encoding = {name: {"zlib": True, "complevel": 4, "shuffle": True} for name in ds.data_vars}
     with atomic_path(run_dir / "trajectories.nc", suffix=".nc") as tmp:
         ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
-    atomic_write_text(run_dir / "episodes.csv", _csv_text(rows))
+    atomic_write_text(run_dir / "episodes.csv", csv_text(rows, ["episode", "seed", "start_time", *METRIC_COLUMNS]))
     atomic_write_json(run_dir / "episodes.json", rows)
     atomic_write_text(run_dir / "profile.yaml", profile.to_yaml())
     info = {

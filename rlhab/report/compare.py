@@ -28,9 +28,9 @@ from rlhab.report.html import report_html
 from rlhab.report.labels import METRICS, controller_name
 from rlhab.report.select import Selection, Team, select_runs
 from rlhab.report.tables import (
-    PAIRED_COLUMNS, SUMMARY_COLUMNS, DisplayTable, csv_text, display_tables, episode_rows, paired_rows, summary_rows,
+    PAIRED_COLUMNS, SUMMARY_COLUMNS, DisplayTable, display_tables, episode_rows, paired_rows, summary_rows,
 )
-from rlhab.runs import Run
+from rlhab.runs import Run, csv_text
 from rlhab.store import Store, atomic_write_bytes, atomic_write_json, atomic_write_text, new_stamped_dir, utc_now
 
 SCATTERS = (  # (file stem, y metric, title)

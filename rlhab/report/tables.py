@@ -6,8 +6,6 @@ areas), so the CSVs join back onto `episodes.csv`; only figures and the terminal
 
 from __future__ import annotations
 
-import csv
-import io
 import zlib
 from dataclasses import dataclass
 
@@ -78,19 +76,6 @@ def episode_rows(teams: list[Team]) -> list[dict]:
             run = str(team.runs[controller].dir)
             out.extend({"team": team.label, "agents": team.agents, "profile": team.profile_name, "controller": controller, "run": run, **r} for r in rows)
     return out
-
-
-def csv_text(rows: list[dict], columns: list[str] | None = None) -> str:
-    """CSV with floats written exactly (repr), columns in the given order then any others."""
-    cols = list(columns or [])
-    for r in rows:
-        cols.extend(k for k in r if k not in cols)
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
-    writer.writeheader()
-    for r in rows:
-        writer.writerow({k: repr(v) if isinstance(v, float) else v for k, v in r.items()})
-    return buf.getvalue()
 
 
 @dataclass(frozen=True)
