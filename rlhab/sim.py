@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from rlhab.errors import WindDataError
-from rlhab.geo import ground_velocity_kmps, xy_to_latlon
+from rlhab.geometry.frame import ground_velocity_kmps, xy_to_latlon
 from rlhab.profile import Profile
 from rlhab.winds import Winds
 
@@ -28,7 +28,7 @@ START_TIME_STEP_S = 3600.0  # episodes start on whole hours of the data
 
 @dataclass(frozen=True)
 class SimState:
-    """Ground truth of a batch of episodes. Positions in the region frame (see `rlhab.geo`)."""
+    """Ground truth of a batch of episodes. Positions in the region frame (see `rlhab.geometry.frame`)."""
 
     seed: int
     episode: np.ndarray  # [E] int64 episode index within the seed

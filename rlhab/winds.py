@@ -26,7 +26,7 @@ import numpy as np
 
 from rlhab.data.atmosphere import G0_MPS2
 from rlhab.errors import WindDataError
-from rlhab.geo import KM_PER_DEG
+from rlhab.geometry.frame import KM_PER_DEG
 
 if TYPE_CHECKING:
     import xarray as xr

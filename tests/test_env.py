@@ -9,7 +9,7 @@ from pettingzoo.test import api_test, parallel_api_test
 from pettingzoo.utils.conversions import parallel_to_aec
 
 import rlhab
-from rlhab.geo import xy_to_latlon
+from rlhab.geometry.frame import xy_to_latlon
 from rlhab.reward import team_reward
 from rlhab.sim import Simulator
 from wind_builders import CENTER_LAT, CENTER_LON, tiny_overrides, write_era5_like

@@ -9,7 +9,7 @@ import pytest
 from rlhab.data.era5 import plan_era5
 from rlhab.data.igra2 import read_station_list
 from rlhab.data.regions import RegionError, get_region, regions
-from rlhab.geo import KM_PER_DEG
+from rlhab.geometry.frame import KM_PER_DEG
 from rlhab.profile import load_profile
 
 

@@ -15,7 +15,7 @@ import pytest
 from scipy import stats
 
 from rlhab.errors import WindDataError
-from rlhab.geo import KM_PER_DEG, xy_to_latlon
+from rlhab.geometry.frame import KM_PER_DEG, xy_to_latlon
 from rlhab.profile import load_profile
 from rlhab.sim import ASCEND, DESCEND, MAINTAIN, Simulator, episode_rng
 from rlhab.store import Store

@@ -2,6 +2,6 @@
 
 from rlhab.baseline.controller import VoronoiController
 from rlhab.baseline.run import BaselineResult, run_baseline
-from rlhab.baseline.voronoi import cell_polygons, clipped_cells, lloyd_relaxation
+from rlhab.geometry.voronoi import cell_polygons, clipped_cells, lloyd_relaxation
 
 __all__ = ["BaselineResult", "VoronoiController", "cell_polygons", "clipped_cells", "lloyd_relaxation", "run_baseline"]

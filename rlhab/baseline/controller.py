@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from rlhab.baseline.voronoi import lloyd_relaxation
-from rlhab.geo import ground_velocity_kmps
+from rlhab.geometry.voronoi import lloyd_relaxation
+from rlhab.geometry.frame import ground_velocity_kmps
 from rlhab.sim import ASCEND, DESCEND, MAINTAIN
 from rlhab.winds import ColumnCache
 

@@ -34,7 +34,7 @@ import numpy as np
 from rlhab.data.atmosphere import G0_MPS2, altitude_km, temperature_k
 from rlhab.data.perturb import PerturbationSpec, perturb_dataset, random_field
 from rlhab.errors import StoreError
-from rlhab.geo import KM_PER_DEG
+from rlhab.geometry.frame import KM_PER_DEG
 
 RECIPE_VERSION = 1
 CENTER_LAT, CENTER_LON = 35.0, -106.6

@@ -77,7 +77,7 @@ def perturb_dataset(ds, spec: PerturbationSpec):
     latitude/longitude/time axes, so it follows the data whatever its sort order.
     """
     from rlhab.data.atmosphere import altitude_km
-    from rlhab.geo import KM_PER_DEG
+    from rlhab.geometry.frame import KM_PER_DEG
     from rlhab.winds import canonicalize
 
     canon = canonicalize(ds, "perturb input")

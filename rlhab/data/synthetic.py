@@ -45,7 +45,7 @@ from rlhab.data.igra2 import (
 from rlhab.data.perturb import PerturbationSpec, perturb_dataset
 from rlhab.data.regions import DataRegion, get_region
 from rlhab.errors import RlhabError
-from rlhab.geo import EARTH_RADIUS_KM
+from rlhab.geometry.frame import EARTH_RADIUS_KM
 from rlhab.store import Store, sha256_file, validate_name
 
 if TYPE_CHECKING:

@@ -21,12 +21,6 @@ def xy_to_latlon(x_km: np.ndarray, y_km: np.ndarray, lat0: float, lon0: float) -
     return lat, lon
 
 
-def latlon_to_xy(lat: np.ndarray, lon: np.ndarray, lat0: float, lon0: float) -> tuple[np.ndarray, np.ndarray]:
-    x = (np.asarray(lon) - lon0) * KM_PER_DEG * np.cos(np.deg2rad(lat0))
-    y = (np.asarray(lat) - lat0) * KM_PER_DEG
-    return x, y
-
-
 def ground_velocity_kmps(u_mps: np.ndarray, v_mps: np.ndarray, lat: np.ndarray, lat0: float) -> tuple[np.ndarray, np.ndarray]:
     """Frame velocity (dx/dt, dy/dt) in km/s of a balloon carried by wind (u, v) at latitude `lat`.
 
