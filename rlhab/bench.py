@@ -18,13 +18,17 @@ from rlhab import __version__
 def _setup(profile_name: str = "six_agents.yaml", overrides: dict | None = None):
     from rlhab.observe import Observer
     from rlhab.profile import load_profile
+    from rlhab.rewards import reward_function
     from rlhab.sim import Simulator
+    from rlhab.views import ForecastView
     from rlhab.winds import load_winds
 
     profile = load_profile(profile_name, overrides)
     winds = load_winds(profile)
     sim = Simulator(profile, winds)
-    return profile, winds, sim, Observer(sim)
+    view = ForecastView.of(sim)
+    observer, reward = Observer(view, profile), reward_function(profile.reward)
+    return profile, winds, sim, lambda state: reward(observer(view.at(state)).team)  # observe + reward
 
 
 def bench_sim(batch_sizes=(16, 64, 256, 1024), min_seconds: float = 1.0, repeats: int = 3) -> dict:

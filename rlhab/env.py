@@ -6,7 +6,7 @@
 | actions | ``Discrete(3)``: 0 descend N(-2.8, 0.30^2) m/s, 1 maintain N(0, 1.25^2), 2 ascend N(1.8, 0.14^2) |
 | observation | ``Box(0, hi, (6 + 3 L + 5 (N - 1),), float32)``: own state, forecast wind column at L levels, teammates (`rlhab.observe`) |
 | state | ``Box(0, hi, (N (6 + 3 L) + 4,), float32)``: every balloon + goal + coverage ratio + dispersion |
-| reward | the team reward ``10 N_in / N + 3 R_disp`` to every agent (`rlhab.reward`) |
+| reward | the team reward (``reward.kind``, `rlhab.rewards`; the paper's ``10 N_in / N + 3 R_disp``) to every agent |
 | termination | never; truncation after ``episode.steps`` steps (a time limit: bootstrap it) |
 | infos | ``x_km y_km lat lon altitude_km distance_km inside outside_data time_s step`` |
 | render | ``rgb_array``: the circle, balloons, trails and an altitude strip |
@@ -29,7 +29,10 @@ from pettingzoo import ParallelEnv
 
 from rlhab.observe import Observer, obs_high, state_high
 from rlhab.profile import Profile, load_profile
+from rlhab.render import render_frame
+from rlhab.rewards import reward_function
 from rlhab.sim import Simulator
+from rlhab.views import ForecastView
 from rlhab.winds import Winds, load_winds
 
 
@@ -50,7 +53,9 @@ class CoverageEnv(ParallelEnv):
         self.render_mode = render_mode
         self.winds = winds if winds is not None else load_winds(self.profile, store)
         self.sim = Simulator(self.profile, self.winds)
-        self.observer = Observer(self.sim)
+        self.view = ForecastView.of(self.sim)
+        self.observer = Observer(self.view, self.profile)
+        self.reward = reward_function(self.profile.reward)
         self.possible_agents = [f"balloon_{i}" for i in range(self.profile.agents)]
         self.agents: list[str] = []
         self._obs_space = spaces.Box(0.0, obs_high(self.profile), dtype=np.float32)
@@ -77,7 +82,7 @@ class CoverageEnv(ParallelEnv):
         episode = self._next_episode
         self._next_episode += 1
         self._state = self.sim.reset(self._seed, [episode])
-        self._observed = self.observer(self._state)
+        self._observed = self.observer(self.view.at(self._state))
         self.agents = list(self.possible_agents)
         self._trail = [np.stack([self._state.x_km[0], self._state.y_km[0], self._state.alt_km[0]], axis=-1)]
         return self._per_agent_obs(), self._infos()
@@ -87,9 +92,9 @@ class CoverageEnv(ParallelEnv):
             raise RuntimeError("step() called after the episode ended; call reset()")
         a = np.array([[int(actions[ag]) for ag in self.possible_agents]], dtype=np.int64)
         self._state = self.sim.step(self._state, a)
-        self._observed = self.observer(self._state)
+        self._observed = self.observer(self.view.at(self._state))
         self._trail.append(np.stack([self._state.x_km[0], self._state.y_km[0], self._state.alt_km[0]], axis=-1))
-        r = float(self._observed.reward[0])
+        r = float(self.reward(self._observed.team)[0])
         truncated = bool(self.sim.done(self._state)[0])
         obs, infos = self._per_agent_obs(), self._infos()
         rewards = {ag: r for ag in self.agents}
@@ -113,9 +118,9 @@ class CoverageEnv(ParallelEnv):
         return {ag: o[i].copy() for i, ag in enumerate(self.possible_agents)}
 
     def _infos(self) -> dict:
-        st, ob = self._state, self._observed
+        st, team = self._state, self._observed.team
         lat, lon = self.sim.latlon(st)
-        out = st.outside_data[0] | ob.outside_data[0]
+        out = st.outside_data[0] | self._observed.outside_data[0]
         t = float(st.time_s[0])
         return {
             ag: {
@@ -124,8 +129,8 @@ class CoverageEnv(ParallelEnv):
                 "lat": float(lat[0, i]),
                 "lon": float(lon[0, i]),
                 "altitude_km": float(st.alt_km[0, i]),
-                "distance_km": float(ob.distance_km[0, i]),
-                "inside": bool(ob.inside[0, i]),
+                "distance_km": float(team.distance_km[0, i]),
+                "inside": bool(team.inside[0, i]),
                 "outside_data": bool(out[i]),
                 "time_s": t,
                 "step": int(st.step[0]),
@@ -138,6 +143,4 @@ class CoverageEnv(ParallelEnv):
             return None
         if self._state is None:
             raise RuntimeError("render() called before reset()")
-        from rlhab.render import render_frame
-
         return render_frame(np.stack(self._trail), self.profile, step=int(self._state.step[0]))

@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from rlhab.reward import distances_km, mean_pairwise_inside_km
+from rlhab.rewards import team_terms
 
 METRIC_COLUMNS = [
     "group_twr",
@@ -92,15 +92,11 @@ def coverage_heatmap(x_km, y_km, radius_km: float, sensor_radius_km: float, grid
     return heat, gx, gy, in_circle
 
 
-def _separation(x: np.ndarray, y: np.ndarray, inside: np.ndarray, radius_km: float) -> tuple[float, float]:
-    """(separation_ratio, separation_ratio_d) for one episode's steps [T, A]."""
-    n = x.shape[-1]
-    _, pair = distances_km(x.astype(np.float64), y.astype(np.float64))
-    mean_km, n_in = mean_pairwise_inside_km(pair, inside)
-    two = n_in >= 2
-    ratio = np.where(two, np.minimum(mean_km / (radius_km / math.sqrt(n)), 1.0), 0.0)
-    ratio_d = np.where(two, mean_km / (2.0 * radius_km), 0.0)
-    return float(ratio.mean()), float(ratio_d.mean())
+def _separation(x: np.ndarray, y: np.ndarray, alt: np.ndarray, inside: np.ndarray, radius_km: float) -> tuple[float, float]:
+    """(separation_ratio, separation_ratio_d) for one episode's steps [T, A], as the reward measures them."""
+    team = team_terms(x.astype(np.float64), y.astype(np.float64), alt, radius_km, inside=inside)
+    ratio_d = np.where(team.n_inside >= 2, team.mean_separation_km / (2.0 * radius_km), 0.0)
+    return float(team.dispersion.mean()), float(ratio_d.mean())
 
 
 def _covered_cells_per_step(x: np.ndarray, y: np.ndarray, r_km: float, centres: np.ndarray, in_circle: np.ndarray) -> np.ndarray:
@@ -162,7 +158,7 @@ def episode_metrics(traj, profile, grid_km: float = DEFAULT_GRID_KM) -> list[dic
         x, y = traj.x_km[e, 1:], traj.y_km[e, 1:]
         inside = traj.inside[e, 1:]
         twr = inside.mean(axis=0)
-        sep, sep_d = _separation(x, y, inside, R)
+        sep, sep_d = _separation(x, y, traj.altitude_km[e, 1:], inside, R)
         area, agent_area, over_time = _coverage(x, y, R, sensor, grid_km)
         row = {
             "episode": int(traj.episode[e]),
@@ -181,8 +177,8 @@ def episode_metrics(traj, profile, grid_km: float = DEFAULT_GRID_KM) -> list[dic
     return rows
 
 
-def summarize(rows: list[dict], columns: list[str] | None = None) -> dict[str, dict[str, float]]:
-    """column -> {mean, std (sample), median, min, max} over episodes."""
+def summarize_rows(rows: list[dict], columns: list[str] | None = None) -> dict[str, dict[str, float]]:
+    """column -> {mean, std (sample), median, min, max} over the rows (one per episode) of `episode_metrics`."""
     out = {}
     for col in columns or METRIC_COLUMNS:
         v = np.array([r[col] for r in rows], dtype=np.float64)

@@ -26,23 +26,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rlhab.reward import distances_km, mean_pairwise_inside_km
-from rlhab.sim import SimState, Simulator
+from rlhab.profile import Profile
+from rlhab.rewards import TeamTerms, team_terms
+from rlhab.views import ForecastView
 from rlhab.winds import ColumnCache
 
 
 @dataclass(frozen=True)
 class Observed:
-    """What controllers may see, plus the team terms of the reward (computed on the way)."""
+    """What the agents observe, and the team terms of the reward (computed on the way)."""
 
     obs: np.ndarray  # [E, A, obs_size] float32
     state: np.ndarray  # [E, state_size] float32
     outside_data: np.ndarray  # [E, A] the forecast column was looked up past the data's edge
-    distance_km: np.ndarray  # [E, A] distance to the region centre
-    inside: np.ndarray  # [E, A] bool, distance <= R
-    coverage: np.ndarray  # [E] N_in / N
-    dispersion: np.ndarray  # [E] R_disp
-    reward: np.ndarray  # [E] team reward w_c * coverage + w_d * dispersion
+    team: TeamTerms  # who is inside, how spread out: what `rlhab.rewards` scores
 
 
 def obs_high(profile) -> np.ndarray:
@@ -60,31 +57,27 @@ def state_high(profile) -> np.ndarray:
 
 
 class Observer:
-    """Builds observations for one simulator; holds only constants derived from the profile."""
+    """Builds observations from a forecast-only view; holds only constants derived from the profile."""
 
-    def __init__(self, sim: Simulator):
-        p = sim.profile
-        self.sim = sim
-        self.R = p.region.coverage_radius_km
-        self.lo, self.hi = p.episode.altitude_km
-        self.levels_km = sim.winds.forecast.alt_km.astype(np.float32)  # [L]
+    def __init__(self, view: ForecastView, profile: Profile):
+        self.R = view.radius_km
+        self.lo, self.hi = view.alt_min_km, view.alt_max_km
+        self.levels_km = view.levels_km.astype(np.float32)  # [L]
         self.L = len(self.levels_km)
-        if self.L != p.observation.levels:
+        if self.L != profile.observation.levels:
             raise ValueError("forecast must be resampled onto the observation levels")
-        self.speed_scale = p.observation.wind_speed_scale_mps
-        self.d_target = p.target_separation_km()
-        self.N = p.agents
+        self.speed_scale = profile.observation.wind_speed_scale_mps
+        self.N = view.n_agents
         self.column_cache = ColumnCache()
-        self.w_cov = p.reward.coverage_weight
-        self.w_disp = p.reward.dispersion_weight
         # teammate j of balloon i, in index order without i: [N, N - 1]
         self.others = np.array([[j for j in range(self.N) if j != i] for i in range(self.N)], dtype=np.int64).reshape(self.N, self.N - 1)
 
-    def __call__(self, state: SimState) -> Observed:
-        x, y, h = state.x_km, state.y_km, state.alt_km
-        E, N, L, R = state.n_episodes, self.N, self.L, self.R
-        d_goal, pair = distances_km(x, y)
-        inside = d_goal <= R
+    def __call__(self, now: ForecastView) -> Observed:
+        """Observations of the balloons where `now` (a view placed with `at`) has them."""
+        x, y, h = now.x_km, now.y_km, now.alt_km
+        (E, N), L, R = x.shape, self.L, self.R
+        team = team_terms(x, y, h, R)
+        d_goal, pair, inside = team.distance_km, team.pair_km, team.inside
         band = self.hi - self.lo
         # features are written straight into their slices of the output (no stacking copies)
         obs = np.empty((E, N, 6 + 3 * L + 5 * (N - 1)), dtype=np.float32)
@@ -99,8 +92,7 @@ class Observer:
         np.divide(np.arctan2(-x, -y) % (2 * np.pi), 2 * np.pi, out=bearing_n, casting="same_kind")
 
         # wind column: forecast at the balloon's position and time, on the observation levels
-        lat, lon = self.sim.latlon(state)
-        uv, out_fc = self.sim.winds.forecast.column(state.time_s[:, None], lat, lon, self.column_cache)  # [E, N, L]
+        uv, out_fc = now.forecast_column(now.time_s[:, None], x, y, self.column_cache)  # [E, N, L]
         home = (-x - 1j * y).astype(np.complex64)  # direction to the centre, as u + i v
         home = home / np.maximum(np.abs(home), 1e-9).astype(np.float32)
         np.clip(0.5 + (self.levels_km[None, None, :] - h[..., None].astype(np.float32)) / (2 * band), 0.0, 1.0, out=wind[..., 0])
@@ -117,8 +109,6 @@ class Observer:
             mates[..., 3] = alt_n[:, o]
             mates[..., 4] = dist_n[:, o]
 
-        mean_sep, n_in = mean_pairwise_inside_km(pair, inside)
-        dispersion = np.where(n_in >= 2, np.minimum(mean_sep / self.d_target, 1.0), 0.0)
         gstate = np.empty((E, N * (6 + 3 * L) + 4), dtype=np.float32)
         per_agent = gstate[:, : N * (6 + 3 * L)].reshape(E, N, 6 + 3 * L)
         per_agent[..., :3] = own[..., :3]  # altitude, x, y
@@ -126,17 +116,7 @@ class Observer:
         per_agent[..., 4] = inside_f
         per_agent[..., 5] = bearing_n
         per_agent[..., 6:] = obs[..., 6 : 6 + 3 * L]
-        coverage = n_in / N
         gstate[:, -4:-2] = 0.5  # the goal, the frame's origin
-        gstate[:, -2] = coverage
-        gstate[:, -1] = dispersion
-        return Observed(
-            obs=obs,
-            state=gstate,
-            outside_data=out_fc,
-            distance_km=d_goal,
-            inside=inside,
-            coverage=coverage,
-            dispersion=dispersion,
-            reward=self.w_cov * coverage + self.w_disp * dispersion,
-        )
+        gstate[:, -2] = team.coverage
+        gstate[:, -1] = team.dispersion
+        return Observed(obs=obs, state=gstate, outside_data=out_fc, team=team)

@@ -20,6 +20,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
 from rlhab.errors import ProfileError
+from rlhab.rewards import REWARDS
 
 
 class _Section(BaseModel):
@@ -75,8 +76,18 @@ class Observation(_Section):
 
 
 class Reward(_Section):
+    """The team reward: which one (`rlhab.rewards.REWARDS`) and its weights."""
+
+    kind: str = Field("paper", description="name of the reward in rlhab.rewards")
     coverage_weight: float = Field(10.0, ge=0.0)
     dispersion_weight: float = Field(3.0, ge=0.0)
+
+    @field_validator("kind")
+    @classmethod
+    def _known(cls, v: str) -> str:
+        if v not in REWARDS:
+            raise ValueError(f"unknown reward (allowed: {', '.join(REWARDS)})")
+        return v
 
 
 class Dynamics(_Section):

@@ -5,8 +5,10 @@ positions, altitudes, start time and every vertical-rate draw from (S, i) alone 
 each batch's arithmetic is per episode, so the recorded numbers do not depend on `batch_size`
 or on which episodes share a batch. `evaluate` and `baseline` therefore compare point by point.
 
-A controller sees the simulator (for the forecast and the frame, never to be used for the
-truth wind), the state and the observations, and returns actions [E, A] in {0, 1, 2}.
+A controller (`rlhab.controllers.Controller`) sees a `rlhab.views.ForecastView` placed at the
+current step (the forecast, the frame, the balloons' positions and time: never the truth wind
+or the pre-drawn noise) and the observations, and returns actions [E, A] in {0, 1, 2}. The
+team reward is `rlhab.rewards`' `reward.kind`.
 
 With `checkpoint_dir`, each finished batch is saved there (atomically) and a later call with
 the same profile, seed and controller picks up the episodes already done: interrupted work
@@ -19,26 +21,17 @@ import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Protocol, Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
+from rlhab.controllers import Controller
 from rlhab.errors import StoreError
-from rlhab.observe import Observed, Observer
-from rlhab.sim import SimState, Simulator
+from rlhab.observe import Observer
+from rlhab.rewards import reward_function
+from rlhab.sim import Simulator
 from rlhab.store import atomic_path, atomic_write_json
-
-
-class Controller(Protocol):
-    """What `rollout` flies. `extras` are per-step [E, A] arrays recorded beside the actions."""
-
-    name: str
-
-    def reset(self, sim: Simulator, state: SimState, observed: Observed) -> None: ...
-
-    def act(self, sim: Simulator, state: SimState, observed: Observed) -> np.ndarray: ...
-
-    def extras(self) -> dict[str, np.ndarray]: ...
+from rlhab.views import ForecastView
 
 
 @dataclass(frozen=True)
@@ -103,10 +96,22 @@ class Trajectories:
         return cls.from_arrays(parts[0].seed, {k: np.concatenate([p.arrays()[k] for p in parts]) for k in keys})
 
 
-def _rollout_batch(sim: Simulator, observer: Observer, controller: Controller, seed: int, episodes: np.ndarray, progress) -> Trajectories:
+@dataclass(frozen=True)
+class _Flight:
+    """What every batch of a rollout shares: the core, the controller's view, observer and reward."""
+
+    sim: Simulator
+    view: ForecastView
+    observer: Observer
+    reward: Callable
+
+
+def _rollout_batch(flight: _Flight, controller: Controller, seed: int, episodes: np.ndarray, progress) -> Trajectories:
+    sim, observer = flight.sim, flight.observer
     state = sim.reset(seed, episodes)
-    observed = observer(state)
-    controller.reset(sim, state, observed)
+    now = flight.view.at(state)
+    observed = observer(now)
+    controller.reset(now, observed)
     E, A, T = len(episodes), sim.n_agents, sim.steps
     shape = (E, T + 1, A)
     x = np.empty(shape, np.float32)
@@ -123,12 +128,12 @@ def _rollout_batch(sim: Simulator, observer: Observer, controller: Controller, s
     def record(t: int) -> None:
         x[:, t], y[:, t], alt[:, t] = state.x_km, state.y_km, state.alt_km
         lat[:, t], lon[:, t] = sim.latlon(state)
-        inside[:, t] = observed.inside
+        inside[:, t] = observed.team.inside
         outside[:, t] = state.outside_data | observed.outside_data
 
     record(0)
     for t in range(T):
-        a = np.asarray(controller.act(sim, state, observed))
+        a = np.asarray(controller.act(now, observed))
         if a.shape != (E, A):
             raise ValueError(f"controller {controller.name}: actions must have shape {(E, A)}, got {a.shape}")
         action[:, t] = a
@@ -140,8 +145,9 @@ def _rollout_batch(sim: Simulator, observer: Observer, controller: Controller, s
                 extras[name] = np.full(shape, np.nan, np.float32)
             extras[name][:, t] = value
         state = sim.step(state, a)
-        observed = observer(state)
-        reward[:, t + 1] = observed.reward
+        now = flight.view.at(state)
+        observed = observer(now)
+        reward[:, t + 1] = flight.reward(observed.team)
         record(t + 1)
         if progress is not None:
             progress(E)
@@ -232,7 +238,8 @@ def rollout(
     if batch_size < 1:
         raise ValueError("batch_size must be >= 1")
     sim = Simulator(profile, winds)
-    observer = Observer(sim)
+    view = ForecastView.of(sim)
+    flight = _Flight(sim, view, Observer(view, profile), reward_function(profile.reward))
     done: dict[int, tuple[Trajectories, int]] = {}
     if checkpoint_dir is not None:
         checkpoint_dir = Path(checkpoint_dir)
@@ -242,7 +249,7 @@ def rollout(
             progress(resumed * sim.steps)
     todo = np.array([e for e in idx if int(e) not in done], dtype=np.int64)
     for start in range(0, len(todo), batch_size):
-        part = _rollout_batch(sim, observer, controller, seed, todo[start : start + batch_size], progress)
+        part = _rollout_batch(flight, controller, seed, todo[start : start + batch_size], progress)
         if checkpoint_dir is not None:
             _save_checkpoint(checkpoint_dir, part)
         for row, ep in enumerate(part.episode.tolist()):

@@ -1,5 +1,5 @@
 """Builders for the baseline, metrics, rollout and run-folder tests: hand-made trajectories,
-uniform hand-made wind fields, and tiny profiles."""
+uniform hand-made wind fields, tiny profiles, and observations of simulator states."""
 
 from __future__ import annotations
 
@@ -7,8 +7,10 @@ import dataclasses
 
 import numpy as np
 
+from rlhab.observe import Observer
 from rlhab.profile import load_profile
 from rlhab.rollout import Trajectories
+from rlhab.views import ForecastView
 from rlhab.winds import WindField, Winds, observation_levels_km
 
 TINY = {"episode.steps": 30, "agents": 3}
@@ -16,6 +18,13 @@ TINY = {"episode.steps": 30, "agents": 3}
 
 def tiny_profile(**overrides):
     return load_profile("six_agents.yaml", {**TINY, **overrides})
+
+
+def observer_of(sim):
+    """A simulator's `Observer` as rollout builds it, called on simulator states (through the view)."""
+    view = ForecastView.of(sim)
+    observer = Observer(view, sim.profile)
+    return lambda state: observer(view.at(state))
 
 
 def make_traj(x_km, y_km, radius_km: float = 150.0, reward=None, seed: int = 0, start_time_s=None, alt_km=None) -> Trajectories:

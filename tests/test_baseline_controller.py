@@ -2,18 +2,19 @@
 
 from __future__ import annotations
 
-import copy
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from rlhab.baseline import VoronoiController, lloyd_relaxation
+from rlhab.controllers import CONTROLLERS, make_controller
+from rlhab.errors import RlhabError
 from rlhab.metrics import episode_metrics
-from rlhab.observe import Observer
 from rlhab.rollout import rollout
 from rlhab.sim import ASCEND, DESCEND, MAINTAIN, Simulator
-from rlhab.winds import Winds, observation_levels_km
+from rlhab.views import ForecastView
+from rlhab.winds import observation_levels_km
 
 from baseline_helpers import hand_winds, tiny_profile
 
@@ -21,9 +22,11 @@ LEVELS = observation_levels_km(tiny_profile())  # 37 levels, 15..25 km, 0.2778 k
 
 
 def _state_at(sim, x_km, y_km, alt_km, step=0):
+    """The view of episodes 0.. of seed 0 with their balloons put at given places."""
     x = np.asarray(x_km, np.float64)
     state = sim.reset(0, range(x.shape[0]))
-    return replace(state, x_km=x, y_km=np.asarray(y_km, np.float64), alt_km=np.asarray(alt_km, np.float64), step=np.full(x.shape[0], step))
+    state = replace(state, x_km=x, y_km=np.asarray(y_km, np.float64), alt_km=np.asarray(alt_km, np.float64), step=np.full(x.shape[0], step))
+    return ForecastView.of(sim).at(state)
 
 
 def test_climbs_or_sinks_to_the_level_whose_forecast_blows_toward_the_waypoint():
@@ -34,8 +37,8 @@ def test_climbs_or_sinks_to_the_level_whose_forecast_blows_toward_the_waypoint()
     ctrl = VoronoiController(profile)
     # one balloon 100 km west of the centre: its waypoint is the centre (the whole disc's centroid)
     state = _state_at(sim, [[-100.0], [-100.0], [-100.0]], [[0.0], [0.0], [0.0]], [[16.0], [23.3], [24.5]])
-    ctrl.reset(sim, state, None)
-    actions = ctrl.act(sim, state, None)
+    ctrl.reset(state, None)
+    actions = ctrl.act(state, None)
     np.testing.assert_array_equal(actions[:, 0], [ASCEND, MAINTAIN, DESCEND])
     extras = ctrl.extras()
     np.testing.assert_allclose(extras["target_altitude_km"], 15.0 + 30 * 10.0 / 36, atol=1e-5)
@@ -54,18 +57,18 @@ def test_hysteresis_keeps_the_target_until_another_level_heads_clearly_better():
         return _state_at(sim, [[-80.0 * np.cos(phi)]], [[-80.0 * np.sin(phi)]], [[20.0]], step)
 
     ctrl = VoronoiController(profile)  # hysteresis 15 degrees
-    ctrl.reset(sim, toward(0.0, 0), None)
-    ctrl.act(sim, toward(0.0, 0), None)
+    ctrl.reset(toward(0.0, 0), None)
+    ctrl.act(toward(0.0, 0), None)
     assert ctrl.extras()["target_altitude_km"][0, 0] == pytest.approx(LEVELS[5], abs=1e-5)
-    ctrl.act(sim, toward(12.0, 1), None)  # level 20 now misses by 8 deg vs 12: only 4 deg better
+    ctrl.act(toward(12.0, 1), None)  # level 20 now misses by 8 deg vs 12: only 4 deg better
     assert ctrl.extras()["target_altitude_km"][0, 0] == pytest.approx(LEVELS[5], abs=1e-5)
-    ctrl.act(sim, toward(40.0, 2), None)  # 20 deg vs 40: clearly better, switch
+    ctrl.act(toward(40.0, 2), None)  # 20 deg vs 40: clearly better, switch
     assert ctrl.extras()["target_altitude_km"][0, 0] == pytest.approx(LEVELS[20], abs=1e-5)
 
     eager = VoronoiController(tiny_profile(agents=1, **{"baseline.hysteresis_deg": 0.0}))
-    eager.reset(sim, toward(0.0, 0), None)
-    eager.act(sim, toward(0.0, 0), None)
-    eager.act(sim, toward(12.0, 1), None)
+    eager.reset(toward(0.0, 0), None)
+    eager.act(toward(0.0, 0), None)
+    eager.act(toward(12.0, 1), None)
     assert eager.extras()["target_altitude_km"][0, 0] == pytest.approx(LEVELS[20], abs=1e-5)
 
 
@@ -84,54 +87,28 @@ def test_waypoints_are_lloyd_centroids_reassigned_every_interval(winds6):
     assert np.abs(wx[:, 25] - wx[:, 0]).max() > 0.01
 
 
-class _Poisoned:
-    """Stands in for the truth wind: any use of it fails the test."""
-
-    def __getattr__(self, name):
-        raise AssertionError(f"the controller read the truth wind ({name})")
-
-
-class _Blindfolded:
-    """Hands the wrapped controller a simulator whose truth wind is poisoned."""
-
-    name = "baseline"
-
-    def __init__(self, inner):
-        self.inner = inner
-        self.view = None
-
-    def _blind(self, sim):
-        if self.view is None:
-            self.view = copy.copy(sim)
-            self.view.winds = Winds(forecast=sim.winds.forecast, truth=_Poisoned())
-        return self.view
-
-    def reset(self, sim, state, observed):
-        self.inner.reset(self._blind(sim), state, observed)
-
-    def act(self, sim, state, observed):
-        return self.inner.act(self._blind(sim), state, observed)
-
-    def extras(self):
-        return self.inner.extras()
-
-
-def test_controller_uses_the_forecast_only(winds6):
+def test_controller_flies_on_the_forecast_only(winds6):
     profile = tiny_profile()
-    blind = rollout(profile, winds6, _Blindfolded(VoronoiController(profile)), seed=0, episodes=[0, 1, 2])
-    plain = rollout(profile, winds6, VoronoiController(profile), seed=0, episodes=[0, 1, 2])
-    np.testing.assert_array_equal(blind.action, plain.action)
-    # and it really flies on the forecast: a different forecast changes its decisions
-    sim = Simulator(profile, winds6)
-    state = sim.reset(0, [0, 1, 2])
-    observed = Observer(sim)(state)
-    ctrl = VoronoiController(profile)
-    ctrl.reset(sim, state, observed)
-    a_real = ctrl.act(sim, state, observed)
-    flipped = copy.copy(sim)
-    flipped.winds = Winds(forecast=replace(winds6.forecast, uv=-winds6.forecast.uv), truth=_Poisoned())
-    ctrl.reset(flipped, state, observed)
-    assert not np.array_equal(ctrl.act(flipped, state, observed), a_real)
+    state = Simulator(profile, winds6).reset(0, [0, 1, 2])
+
+    def first_actions(winds):
+        ctrl, now = VoronoiController(profile), ForecastView.of(Simulator(profile, winds)).at(state)
+        ctrl.reset(now, None)
+        return ctrl.act(now, None)
+
+    # another truth changes nothing it sees; a different forecast changes its decisions
+    calm = replace(winds6, truth=replace(winds6.truth, uv=np.zeros_like(winds6.truth.uv)))
+    flipped = replace(winds6, forecast=replace(winds6.forecast, uv=-winds6.forecast.uv))
+    np.testing.assert_array_equal(first_actions(calm), first_actions(winds6))
+    assert not np.array_equal(first_actions(flipped), first_actions(winds6))
+
+
+def test_the_registry_builds_controllers_by_name(winds6):
+    profile = tiny_profile()
+    assert isinstance(make_controller("greedy", profile), VoronoiController)
+    assert set(CONTROLLERS) >= {"greedy", "qmix"}
+    with pytest.raises(RlhabError, match=r"controller 'nope' is not known \(allowed: greedy, qmix"):
+        make_controller("nope", profile)
 
 
 class _Constant:
@@ -139,11 +116,11 @@ class _Constant:
         self.name = f"constant-{action}"
         self.action = action
 
-    def reset(self, sim, state, observed):
+    def reset(self, view, observed):
         pass
 
-    def act(self, sim, state, observed):
-        return np.full(state.x_km.shape, self.action)
+    def act(self, view, observed):
+        return np.full(view.x_km.shape, self.action)
 
     def extras(self):
         return {}

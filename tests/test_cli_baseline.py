@@ -10,6 +10,7 @@ from typer.testing import CliRunner
 import rlhab.baseline.run as baseline_run
 from rlhab.baseline import VoronoiController, run_baseline
 from rlhab.cli.main import app
+from rlhab.controllers import CONTROLLERS
 from rlhab.metrics import METRIC_COLUMNS
 from rlhab.runs import load_run
 from rlhab.store import Store
@@ -93,14 +94,14 @@ def test_an_interrupted_baseline_resumes_into_the_same_folder(winds6, tmp_path, 
     class CtrlC(VoronoiController):
         resets = 0
 
-        def reset(self, sim, state, observed):
+        def reset(self, view, observed):
             CtrlC.resets += 1
             if CtrlC.resets == 2:
                 raise KeyboardInterrupt
-            super().reset(sim, state, observed)
+            super().reset(view, observed)
 
     store = Store(tmp_path / "home")
-    monkeypatch.setattr(baseline_run, "VoronoiController", CtrlC)
+    monkeypatch.setitem(CONTROLLERS, "greedy", CtrlC)
     with pytest.raises(KeyboardInterrupt):
         run_baseline(profile, episodes=3, out_dir=tmp_path / "run", batch_size=2, store=store, winds=winds6)
     assert not (tmp_path / "run" / "run.json").exists()

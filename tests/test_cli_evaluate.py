@@ -19,6 +19,7 @@ from rlhab.marl.run import train_run
 from rlhab.observe import Observer
 from rlhab.runs import load_run
 from rlhab.sim import Simulator
+from rlhab.views import ForecastView
 
 
 @pytest.fixture()
@@ -62,7 +63,8 @@ def test_evaluate_writes_what_baseline_writes_on_the_same_episodes(shared_winds,
     # decentralised: each balloon's first action is the policy's on its own observation, then held
     profile = tiny_profile()
     sim = Simulator(profile, shared_winds)
-    obs = Observer(sim)(sim.reset(0, [0, 1, 2])).obs
+    view = ForecastView.of(sim)
+    obs = Observer(view, profile)(view.at(sim.reset(0, [0, 1, 2]))).obs
     policy = load_policy(trained / "checkpoints" / "best.pt")
     np.testing.assert_array_equal(actions[:, 0], policy.act_batch(obs))
     k = TINY["qmix.decision_interval_steps"]

@@ -156,7 +156,7 @@ def test_guarded_turns_user_errors_into_exit_2_and_ctrl_c_into_130(capsys):
 def test_the_library_never_imports_typer_or_rich():
     code = (
         "import sys\n"
-        "import rlhab, rlhab.env, rlhab.sim, rlhab.observe, rlhab.reward, rlhab.winds, rlhab.profile\n"
+        "import rlhab, rlhab.env, rlhab.sim, rlhab.observe, rlhab.rewards, rlhab.views, rlhab.controllers, rlhab.winds, rlhab.profile\n"
         "import rlhab.store, rlhab.geometry.frame, rlhab.render, rlhab.bench, rlhab.data.embedded, rlhab.data.perturb\n"
         "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('typer', 'rich', 'click'))\n"
         "print(','.join(bad))\n"

@@ -10,7 +10,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 import rlhab
 from rlhab.geometry.frame import xy_to_latlon
-from rlhab.reward import team_reward
+from rlhab.rewards import team_terms
 from rlhab.sim import Simulator
 from wind_builders import CENTER_LAT, CENTER_LON, tiny_overrides, write_era5_like
 
@@ -99,7 +99,8 @@ def test_team_reward_to_every_agent_and_truncation_at_episode_steps(make_env):
         obs, rewards, terms, truncs, infos = env.step(random_actions(env, rng))
         x = np.array([infos[a]["x_km"] for a in env.possible_agents])
         y = np.array([infos[a]["y_km"] for a in env.possible_agents])
-        expected = float(team_reward(x, y, 150.0, 10.0, 3.0)[0])
+        team = team_terms(x, y, np.zeros(3), 150.0)
+        expected = float(10.0 * team.coverage + 3.0 * team.dispersion)
         assert len(set(rewards.values())) == 1 and rewards["balloon_0"] == pytest.approx(expected)
         assert len(rewards) == 3 and not any(terms.values())
         assert all(truncs.values()) == (k == 30) and any(truncs.values()) == (k == 30)

@@ -5,8 +5,10 @@ import pytest
 
 from qmix_helpers import tiny_profile
 from rlhab.marl.vec import CoverageVecEnv
-from rlhab.observe import Observer
+from rlhab.rewards import reward_function
 from rlhab.sim import Simulator
+
+from baseline_helpers import observer_of
 
 
 @pytest.fixture()
@@ -32,12 +34,12 @@ def test_time_limit_truncates_stores_the_last_state_and_restarts_the_next_episod
     # the agents now act on fresh episodes 2 and 3 of the seed, step 0
     fresh = sim.reset(7, [2, 3])
     assert env.state.episode.tolist() == [2, 3] and env.state.step.tolist() == [0, 0]
-    np.testing.assert_allclose(out.obs, Observer(sim)(fresh).obs)
+    np.testing.assert_allclose(out.obs, observer_of(sim)(fresh).obs)
 
 
 def test_replay_rows_decode_to_the_observations_and_states_the_agents_saw(sim):
     env = CoverageVecEnv(sim, n_envs=3, seed=1)
-    observer = Observer(sim)
+    observer = observer_of(sim)
     seen_obs, seen_state = env.obs.copy(), env.observed.state.copy()
     out = env.step(_actions(0, 3, 3))
     obs, state, next_obs, next_state = env.decode(out.rows)
@@ -58,10 +60,10 @@ def test_episode_stats_match_rlhab_metrics_on_the_same_episodes(sim):
         def __init__(self):
             self.t = 0
 
-        def reset(self, sim, state, observed):
+        def reset(self, view, observed):
             self.t = 0
 
-        def act(self, sim, state, observed):
+        def act(self, view, observed):
             self.t += 1
             return _actions(self.t - 1, 2, 3)
 
@@ -96,11 +98,11 @@ def test_a_decision_holds_the_actions_and_sums_the_reward_of_its_steps(winds6):
 
     sim = Simulator(tiny_profile(**{"episode.steps": 6}), winds6)
     env = CoverageVecEnv(sim, n_envs=2, seed=4, decision_steps=3)
-    observer, a = Observer(sim), _actions(0, 2, 3)
+    observer, a = observer_of(sim), _actions(0, 2, 3)
     s, total = env.state, np.zeros(2)
     for _ in range(3):
         s = sim.step(s, a)
-        total += observer(s).reward
+        total += reward_function(sim.profile.reward)(observer(s).team)
     out = env.step(a)
     assert out.env_steps == 2 * 3
     np.testing.assert_array_equal(out.rows["next_alt_km"], s.alt_km)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from rlhab.metrics import METRIC_COLUMNS, coverage_heatmap, episode_metrics, metric_grid, summarize
+from rlhab.metrics import METRIC_COLUMNS, coverage_heatmap, episode_metrics, metric_grid, summarize_rows
 
 from baseline_helpers import make_traj, tiny_profile
 
@@ -138,7 +138,7 @@ def test_episode_reward_sums_steps_one_to_T_and_rows_carry_identity():
 
 def test_summary_mean_std_median():
     rows = [{"group_twr": v} for v in (1.0, 2.0, 3.0, 10.0)]
-    s = summarize(rows, ["group_twr"])["group_twr"]
+    s = summarize_rows(rows, ["group_twr"])["group_twr"]
     assert s["mean"] == 4.0
     assert s["median"] == 2.5
     assert s["std"] == pytest.approx(math.sqrt(50.0 / 3.0))  # sample std

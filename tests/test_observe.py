@@ -8,13 +8,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from rlhab.observe import Observer, obs_high, state_high
+from rlhab.observe import obs_high, state_high
 from rlhab.profile import load_profile
-from rlhab.reward import team_reward
+from rlhab.rewards import reward_function, team_terms
 from rlhab.sim import Simulator
 from rlhab.store import Store
 from rlhab.winds import load_winds
 from wind_builders import tiny_overrides, write_era5_like
+
+from baseline_helpers import observer_of
 
 R_KM = 150.0
 LEVELS_KM = np.linspace(15.0, 25.0, 6)
@@ -43,7 +45,7 @@ def westward(tmp_path_factory):
 @pytest.mark.parametrize("agents", [1, 3, 6, 11])
 def test_sizes_follow_the_papers_formulas(tmp_path, agents):
     sim = make_sim(tmp_path, write_era5_like(tmp_path / "w.nc", u_mps=3.0), **{"agents": agents, "observation.levels": 37})
-    ob = Observer(sim)(sim.reset(0, range(4)))
+    ob = observer_of(sim)(sim.reset(0, range(4)))
     L = 37
     assert ob.obs.shape == (4, agents, 6 + 3 * L + 5 * (agents - 1))
     assert ob.state.shape == (4, agents * (6 + 3 * L) + 4)
@@ -56,7 +58,7 @@ def test_sizes_follow_the_papers_formulas(tmp_path, agents):
 
 # ---- hand-checked entries ---------------------------------------------------------------------
 def test_own_entries_by_hand(westward):
-    ob = Observer(westward)(at(westward, [75.0, 0.0, -200.0], [0.0, 75.0, 0.0], [20.0, 15.0, 25.0]))
+    ob = observer_of(westward)(at(westward, [75.0, 0.0, -200.0], [0.0, 75.0, 0.0], [20.0, 15.0, 25.0]))
     o = ob.obs[0]
     # [altitude, x, y, inside, distance / R, bearing to the centre / 2 pi]
     # (75, 0) km at 20 km: x (75 / 150 + 1) / 2 = 0.75; the centre lies west (270 deg) -> 0.75
@@ -65,12 +67,12 @@ def test_own_entries_by_hand(westward):
     np.testing.assert_allclose(o[1, :6], [0.0, 0.5, 0.75, 1.0, 0.5, 0.5], atol=1e-6)
     # (-200, 0) at 25 km: outside, x clipped to 0, distance 4/3, the centre lies east -> 0.25
     np.testing.assert_allclose(o[2, :6], [1.0, 0.0, 0.5, 0.0, 200.0 / 150.0, 0.25], atol=1e-6)
-    np.testing.assert_allclose(ob.distance_km[0], [75.0, 75.0, 200.0])
-    np.testing.assert_array_equal(ob.inside[0], [True, True, False])
+    np.testing.assert_allclose(ob.team.distance_km[0], [75.0, 75.0, 200.0])
+    np.testing.assert_array_equal(ob.team.inside[0], [True, True, False])
 
 
 def test_wind_column_entries_by_hand(westward):
-    ob = Observer(westward)(at(westward, [75.0, 0.0, -200.0], [0.0, 75.0, 0.0], [20.0, 15.0, 25.0]))
+    ob = observer_of(westward)(at(westward, [75.0, 0.0, -200.0], [0.0, 75.0, 0.0], [20.0, 15.0, 25.0]))
     wind = ob.obs[0, :, 6 : 6 + 18].reshape(3, 6, 3)  # per balloon, per level: (altitude, bearing, speed)
     # the level's altitude relative to the balloon: 0.5 + (h_k - h) / (2 * 10 km)
     np.testing.assert_allclose(wind[0, :, 0], 0.5 + (LEVELS_KM - 20.0) / 20.0, atol=1e-6)
@@ -87,19 +89,19 @@ def test_wind_column_entries_by_hand(westward):
 @pytest.mark.parametrize("u, v, bearing", [(10.0, 0.0, 1.0), (0.0, 10.0, 0.5), (0.0, -7.0, 0.5), (-10.0, -10.0, 0.25), (-3.0, 3.0, 0.25)])
 def test_relative_wind_bearing_at_75_km_east(tmp_path, u, v, bearing):
     sim = make_sim(tmp_path, write_era5_like(tmp_path / "w.nc", u_mps=u, v_mps=v))
-    wind = Observer(sim)(at(sim, [75.0, 0.0, 0.0], [0.0, 10.0, -10.0], 20.0)).obs[0, 0, 6:24].reshape(6, 3)
+    wind = observer_of(sim)(at(sim, [75.0, 0.0, 0.0], [0.0, 10.0, -10.0], 20.0)).obs[0, 0, 6:24].reshape(6, 3)
     np.testing.assert_allclose(wind[:, 1], bearing, atol=1e-6)
     np.testing.assert_allclose(wind[:, 2], math.hypot(u, v) / 30.0, atol=1e-6)
 
 
 def test_fast_wind_speed_is_clipped_to_one(tmp_path):
     sim = make_sim(tmp_path, write_era5_like(tmp_path / "jet.nc", u_mps=45.0))
-    wind = Observer(sim)(sim.reset(0, range(3))).obs[..., 6:24].reshape(3, 3, 6, 3)
+    wind = observer_of(sim)(sim.reset(0, range(3))).obs[..., 6:24].reshape(3, 3, 6, 3)
     np.testing.assert_allclose(wind[..., 2], 1.0)
 
 
 def test_teammate_entries_by_hand(westward):
-    ob = Observer(westward)(at(westward, [75.0, 0.0, -200.0], [0.0, 75.0, 0.0], [20.0, 15.0, 25.0]))
+    ob = observer_of(westward)(at(westward, [75.0, 0.0, -200.0], [0.0, 75.0, 0.0], [20.0, 15.0, 25.0]))
     mates = ob.obs[0, :, 24:].reshape(3, 2, 5)  # per balloon, per other balloon in index order
     # [x, y, distance to me / 2R, altitude, its distance to the centre / R]
     np.testing.assert_allclose(mates[0, 0], [0.5, 0.75, math.hypot(75, 75) / 300.0, 0.0, 0.5], atol=1e-6)
@@ -110,7 +112,7 @@ def test_teammate_entries_by_hand(westward):
 
 def test_global_state_by_hand(westward):
     st = at(westward, [75.0, 0.0, -200.0], [0.0, 75.0, 0.0], [20.0, 15.0, 25.0])
-    ob = Observer(westward)(st)
+    ob = observer_of(westward)(st)
     s = ob.state[0]
     per = s[: 3 * 24].reshape(3, 24)
     # per balloon [altitude, x, y, distance, inside, bearing] + its wind column
@@ -119,7 +121,7 @@ def test_global_state_by_hand(westward):
     np.testing.assert_array_equal(per[:, 6:], ob.obs[0, :, 6:24])
     # goal (0.5, 0.5), coverage 2/3, dispersion min(106.07 km / 86.60 km, 1) = 1
     np.testing.assert_allclose(s[-4:], [0.5, 0.5, 2.0 / 3.0, 1.0], atol=1e-6)
-    assert ob.reward[0] == pytest.approx(10.0 * 2.0 / 3.0 + 3.0)
+    assert reward_function(westward.profile.reward)(ob.team)[0] == pytest.approx(10.0 * 2.0 / 3.0 + 3.0)
 
 
 # ---- bounds and consistency over random episodes -----------------------------------------------
@@ -135,7 +137,7 @@ def stormy(tmp_path_factory):
 
 
 def _run(sim, seed, episodes, steps=40, observer=None):
-    observer = observer or Observer(sim)
+    observer = observer or observer_of(sim)
     rng = np.random.default_rng(seed)
     st = sim.reset(seed, episodes)
     seen = [observer(st)]
@@ -154,33 +156,31 @@ def test_every_value_stays_inside_the_box_bounds(stormy):
     assert obs.min() >= 0.0 and (obs <= hi_o).all()
     assert state.min() >= 0.0 and (state <= hi_s).all()
     # the episodes really went places: some balloons left the circle and some distances clipped
-    inside = np.stack([s.inside for s in seen])
+    inside = np.stack([s.team.inside for s in seen])
     assert inside.any() and not inside.all()
 
 
-def test_reward_terms_equal_the_pure_team_reward(stormy):
+def test_the_state_carries_the_rewards_team_terms(stormy):
     seen, _ = _run(stormy, 1, range(16))
-    sim = stormy
-    st = sim.reset(1, range(16))
-    ob = Observer(sim)(st)
-    r, cov, disp = team_reward(st.x_km, st.y_km, R_KM, 10.0, 3.0)
-    np.testing.assert_allclose(ob.reward, r)
-    np.testing.assert_allclose(ob.coverage, cov)
-    np.testing.assert_allclose(ob.dispersion, disp)
+    st = stormy.reset(1, range(16))
+    ob = observer_of(stormy)(st)
+    team = team_terms(st.x_km, st.y_km, st.alt_km, R_KM)
+    np.testing.assert_array_equal(ob.team.coverage, team.coverage)
+    np.testing.assert_array_equal(ob.team.dispersion, team.dispersion)
     for s in seen:
-        np.testing.assert_allclose(s.state[:, -2], s.coverage, atol=1e-6)
-        np.testing.assert_allclose(s.state[:, -1], s.dispersion, atol=1e-6)
+        np.testing.assert_allclose(s.state[:, -2], s.team.coverage, atol=1e-6)
+        np.testing.assert_allclose(s.state[:, -1], s.team.dispersion, atol=1e-6)
 
 
 def test_reward_weights_come_from_the_profile(tmp_path):
     sim = make_sim(tmp_path, write_era5_like(tmp_path / "w.nc"), **{"reward.coverage_weight": 1.0, "reward.dispersion_weight": 0.0})
-    ob = Observer(sim)(at(sim, [0.0, 10.0, 300.0], [0.0, 0.0, 0.0], 20.0))
-    assert ob.reward[0] == pytest.approx(2.0 / 3.0)
+    ob = observer_of(sim)(at(sim, [0.0, 10.0, 300.0], [0.0, 0.0, 0.0], 20.0))
+    assert reward_function(sim.profile.reward)(ob.team)[0] == pytest.approx(2.0 / 3.0)
 
 
 def test_observations_are_the_same_whatever_the_batch(stormy):
     def per_episode(episodes, idx):
-        observer, seen = Observer(stormy), []
+        observer, seen = observer_of(stormy), []
         st = stormy.reset(5, episodes)
         acts = np.stack([np.random.default_rng(100 + i).integers(0, 3, (20, 4)) for i in episodes], axis=1)
         for k in range(20):
@@ -193,12 +193,12 @@ def test_observations_are_the_same_whatever_the_batch(stormy):
 
 
 def test_an_observer_with_history_sees_what_a_fresh_one_sees(stormy):
-    long_lived = Observer(stormy)
+    long_lived = observer_of(stormy)
     rng = np.random.default_rng(2)
     st = stormy.reset(2, range(8))
     for _ in range(40):
         st = stormy.step(st, rng.integers(0, 3, (8, 4)))
-        np.testing.assert_array_equal(long_lived(st).obs, Observer(stormy)(st).obs)
+        np.testing.assert_array_equal(long_lived(st).obs, observer_of(stormy)(st).obs)
 
 
 def test_observations_use_the_forecast_and_never_the_truth(tmp_path):
@@ -206,7 +206,7 @@ def test_observations_use_the_forecast_and_never_the_truth(tmp_path):
     a = make_sim(tmp_path, fc, write_era5_like(tmp_path / "t1.nc", u_mps=-30.0))
     b = make_sim(tmp_path, fc, write_era5_like(tmp_path / "t2.nc", u_mps=25.0, v_mps=-9.0))
     st = a.reset(3, range(5))
-    np.testing.assert_array_equal(Observer(a)(st).obs, Observer(b)(st).obs)
-    np.testing.assert_array_equal(Observer(a)(st).state, Observer(b)(st).state)
+    np.testing.assert_array_equal(observer_of(a)(st).obs, observer_of(b)(st).obs)
+    np.testing.assert_array_equal(observer_of(a)(st).state, observer_of(b)(st).state)
     c = make_sim(tmp_path, write_era5_like(tmp_path / "fc2.nc", u_mps=1.0))
-    assert not np.array_equal(Observer(a)(st).obs, Observer(c)(st).obs)
+    assert not np.array_equal(observer_of(a)(st).obs, observer_of(c)(st).obs)

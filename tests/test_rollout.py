@@ -8,7 +8,7 @@ import pytest
 from rlhab.baseline import VoronoiController
 from rlhab.errors import StoreError
 from rlhab.metrics import episode_metrics
-from rlhab.reward import team_reward
+from rlhab.rewards import team_terms
 from rlhab.rollout import Trajectories, rollout
 from rlhab.sim import Simulator
 
@@ -22,11 +22,11 @@ class _Constant:
         self.action = action
         self.resets = 0
 
-    def reset(self, sim, state, observed):
+    def reset(self, view, observed):
         self.resets += 1
 
-    def act(self, sim, state, observed):
-        return np.full(state.x_km.shape, self.action)
+    def act(self, view, observed):
+        return np.full(view.x_km.shape, self.action)
 
     def extras(self):
         return {}
@@ -52,9 +52,9 @@ def test_records_start_state_actions_rewards_and_extras(winds6):
     assert np.all(traj.action[:, T] == -1) and np.all(np.isin(traj.action[:, :T], [0, 1, 2]))
     assert np.all(traj.reward[:, 0] == 0)
     # the reward at t is the team reward of the recorded positions at t
-    r, cov, _ = team_reward(traj.x_km[:, 1:].astype(np.float64), traj.y_km[:, 1:].astype(np.float64), 150.0)
-    np.testing.assert_allclose(traj.reward[:, 1:], r, atol=1e-3)
-    np.testing.assert_array_equal(traj.inside[:, 1:].mean(-1), cov)
+    team = team_terms(traj.x_km[:, 1:].astype(np.float64), traj.y_km[:, 1:].astype(np.float64), traj.altitude_km[:, 1:], 150.0)
+    np.testing.assert_allclose(traj.reward[:, 1:], 10.0 * team.coverage + 3.0 * team.dispersion, atol=1e-3)
+    np.testing.assert_array_equal(traj.inside[:, 1:].mean(-1), team.coverage)
     assert set(traj.extras) == {"waypoint_x_km", "waypoint_y_km", "target_altitude_km"}
     assert np.all(np.isnan(traj.extras["waypoint_x_km"][:, T]))
     assert np.all(np.isfinite(traj.extras["waypoint_x_km"][:, :T]))
@@ -90,8 +90,8 @@ def test_episode_i_of_seed_s_is_the_same_for_every_controller(winds6):
 class _Interrupting(_Constant):
     """Presses Ctrl-C during its second batch."""
 
-    def reset(self, sim, state, observed):
-        super().reset(sim, state, observed)
+    def reset(self, view, observed):
+        super().reset(view, observed)
         if self.resets == 2:
             raise KeyboardInterrupt
 
@@ -123,7 +123,7 @@ def test_bad_controllers_and_arguments_are_caught(winds6):
     profile = tiny_profile()
 
     class Wrong(_Constant):
-        def act(self, sim, state, observed):
+        def act(self, view, observed):
             return np.ones((1, 1))
 
     with pytest.raises(ValueError, match="shape"):

@@ -7,9 +7,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from rlhab.baseline.controller import VoronoiController
+from rlhab.controllers import make_controller
 from rlhab.errors import RlhabError
-from rlhab.metrics import DEFAULT_GRID_KM, episode_metrics, summarize
+from rlhab.metrics import DEFAULT_GRID_KM, episode_metrics, summarize_rows
 from rlhab.rollout import rollout
 from rlhab.runs import partial_dir, write_run
 from rlhab.store import Store
@@ -63,9 +63,9 @@ def run_baseline(
     if started is not None:
         started(run_dir, episodes * profile.episode.steps)
     t0 = time.perf_counter()
-    controller = VoronoiController(profile)
+    controller = make_controller("greedy", profile)
     traj = rollout(profile, winds, controller, seed, range(episodes), batch_size, progress, checkpoint_dir=partial_dir(run_dir))
     rows = episode_metrics(traj, profile, grid_km)
     wall_s = time.perf_counter() - t0
     write_run(run_dir, "baseline", controller.name, profile, traj, rows, {"grid_km": float(grid_km), "wall_s": round(wall_s, 3)})
-    return BaselineResult(run_dir=run_dir, rows=rows, summary=summarize(rows), wall_s=wall_s)
+    return BaselineResult(run_dir=run_dir, rows=rows, summary=summarize_rows(rows), wall_s=wall_s)

@@ -13,42 +13,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
-
+from rlhab.controllers.policy import QMIXController
 from rlhab.errors import RlhabError
 from rlhab.marl.policy import QMIXPolicy, load_checkpoint, run_profile
-from rlhab.metrics import DEFAULT_GRID_KM, episode_metrics, summarize
+from rlhab.metrics import DEFAULT_GRID_KM, episode_metrics, summarize_rows
 from rlhab.rollout import rollout
 from rlhab.runs import partial_dir, write_run
 from rlhab.store import Store, sha256_file
 from rlhab.winds import load_winds
 
 CHECKPOINTS = ("best", "last")
-
-
-class QMIXController:
-    """The rollout `Controller` of a trained policy: greedy, per balloon, on observed.obs, each
-    decision held for the `decision_steps` simulator steps it was trained with."""
-
-    name = "qmix"
-
-    def __init__(self, policy: QMIXPolicy, fingerprint: str, decision_steps: int = 1):
-        self.policy, self.decision_steps = policy, int(decision_steps)
-        self.fingerprint = fingerprint  # rollout's resume key: another checkpoint never reuses batches
-        self.held: np.ndarray | None = None
-
-    def reset(self, sim, state, observed) -> None:
-        self.held = None
-
-    def act(self, sim, state, observed) -> np.ndarray:
-        new = state.step % self.decision_steps == 0
-        if self.held is None or new.any():
-            fresh = self.policy.act_batch(observed.obs)
-            self.held = fresh if self.held is None else np.where(new[:, None], fresh, self.held)
-        return self.held
-
-    def extras(self) -> dict[str, np.ndarray]:
-        return {}
 
 
 @dataclass(frozen=True)
@@ -120,4 +94,4 @@ def evaluate_run(
         "wall_s": round(wall_s, 3),
     }
     write_run(run_dir, "evaluate", controller.name, profile, traj, rows, meta)
-    return EvaluateResult(run_dir=run_dir, rows=rows, summary=summarize(rows), wall_s=wall_s)
+    return EvaluateResult(run_dir=run_dir, rows=rows, summary=summarize_rows(rows), wall_s=wall_s)

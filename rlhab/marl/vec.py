@@ -8,7 +8,7 @@ Both adaptors offer the same small interface (`VecEnv`):
     decode(rows)            -> (obs, state, next_obs, next_state) float32 arrays from replay rows
     state_dict / load_state_dict   the in-flight episodes, for exact resumption
 
-`CoverageVecEnv` runs rlhab's own task on the batched core (`Simulator` + `Observer`): its replay
+`CoverageVecEnv` runs rlhab's own task on the batched core (`Simulator`, `Observer`, `rlhab.rewards`): its replay
 rows are positions, altitudes and the time, and observations are recomputed from them. It never
 terminates; the time limit truncates, and the stored next state is the last state of the episode
 (not the restart), so the TD target bootstraps through it. `ParallelVecEnv` wraps copies of any
@@ -25,7 +25,9 @@ import torch
 
 from rlhab.errors import RlhabError
 from rlhab.observe import Observer
+from rlhab.rewards import reward_function
 from rlhab.sim import SimState, Simulator
+from rlhab.views import ForecastView
 
 # training episodes and the trainer's held-out evaluation episodes come from seeds apart from
 # the ones `rlhab baseline/evaluate --seed S` fly, so no evaluation episode is ever trained on
@@ -138,7 +140,8 @@ class CoverageVecEnv:
             raise RlhabError(
                 f"qmix.decision_interval_steps = {decision_steps} is not allowed: must divide episode.steps ({sim.steps})"
             )
-        self.sim, self.observer = sim, Observer(sim)
+        self.sim, self.view = sim, ForecastView.of(sim)
+        self.observer, self.reward = Observer(self.view, sim.profile), reward_function(sim.profile.reward)
         self.seed, self.n_envs, self.decision_steps = int(seed), int(n_envs), int(decision_steps)
         self.n_agents, self.n_actions = sim.n_agents, 3
         self.obs_size, self.state_size = sim.profile.obs_size(), sim.profile.state_size()
@@ -150,7 +153,7 @@ class CoverageVecEnv:
 
     def _set(self, state: SimState) -> None:
         self.state = state
-        self.observed = self.observer(state)
+        self.observed = self.observer(self.view.at(state))
         self.obs = self.observed.obs
 
     def step(self, actions: np.ndarray) -> VecStep:
@@ -158,9 +161,10 @@ class CoverageVecEnv:
         reward = np.zeros(self.n_envs)
         for _ in range(self.decision_steps):  # every episode is at the same step: they end together
             s1 = self.sim.step(s1, actions)
-            o1 = self.observer(s1)
-            self.stats.add(o1.reward, o1.inside, o1.dispersion)
-            reward += o1.reward
+            o1 = self.observer(self.view.at(s1))
+            r1 = self.reward(o1.team)
+            self.stats.add(r1, o1.team.inside, o1.team.dispersion)
+            reward += r1
         E = self.n_envs
         rows = {
             "x_km": s0.x_km, "y_km": s0.y_km, "alt_km": s0.alt_km,
@@ -185,18 +189,7 @@ class CoverageVecEnv:
         B = len(rows["time_s"])
         cat = lambda a, b: np.concatenate([a, b]).astype(np.float64)  # noqa: E731
         t = np.concatenate([rows["time_s"], rows["time_s"] + self.decision_steps * self.sim.dt_s])
-        both = SimState(
-            seed=self.seed,
-            episode=np.zeros(2 * B, dtype=np.int64),
-            start_time_s=t,
-            step=np.zeros(2 * B, dtype=np.int64),
-            x_km=cat(rows["x_km"], rows["next_x_km"]),
-            y_km=cat(rows["y_km"], rows["next_y_km"]),
-            alt_km=cat(rows["alt_km"], rows["next_alt_km"]),
-            noise=np.zeros((2 * B, 0, self.n_agents), dtype=np.float32),
-            outside_data=np.zeros((2 * B, self.n_agents), dtype=bool),
-            dt_s=self.sim.dt_s,
-        )
+        both = self.view.placed(t, cat(rows["x_km"], rows["next_x_km"]), cat(rows["y_km"], rows["next_y_km"]), cat(rows["alt_km"], rows["next_alt_km"]))
         o = self.observer(both)
         return o.obs[:B], o.state[:B], o.obs[B:], o.state[B:]
 

@@ -1,4 +1,4 @@
-"""The paper's baseline: Voronoi/Lloyd waypoints and a greedy, forecast-only altitude controller.
+"""The paper's baseline controller: Voronoi/Lloyd waypoints and greedy altitude choice on the forecast.
 
 Every `reassign_interval_steps` steps the coverage circle is partitioned among the balloons'
 current positions (outside ones projected onto the circle), relaxed with `lloyd_iterations`
@@ -10,7 +10,7 @@ heading the wind would carry it on at every observation level. The target level 
 whose heading points most directly at the waypoint; it changes only when another level heads
 at least `hysteresis_deg` better (so it does not dither between near-equal levels). The action
 then climbs or sinks toward the target level and maintains within `altitude_tolerance_km`.
-Like the paper's baseline it ignores reachability. It never reads the truth wind.
+Like the paper's baseline it ignores reachability. It sees only the forecast-only view.
 """
 
 from __future__ import annotations
@@ -18,13 +18,14 @@ from __future__ import annotations
 import numpy as np
 
 from rlhab.geometry.voronoi import lloyd_relaxation
-from rlhab.geometry.frame import ground_velocity_kmps
+from rlhab.observe import Observed
 from rlhab.sim import ASCEND, DESCEND, MAINTAIN
+from rlhab.views import ForecastView
 from rlhab.winds import ColumnCache
 
 
 class VoronoiController:
-    """Batched baseline controller for the `rlhab.rollout.Controller` protocol."""
+    """The greedy baseline (registered as ``greedy``); `name` is what run folders record."""
 
     name = "baseline"
 
@@ -40,7 +41,7 @@ class VoronoiController:
         self._extras: dict[str, np.ndarray] = {}
         self._columns = ColumnCache()  # only saves gathers; results are identical without it
 
-    def reset(self, sim, state, observed) -> None:
+    def reset(self, view: ForecastView, observed: Observed | None) -> None:
         self._waypoints = None
         self._level = None
         self._extras = {}
@@ -49,9 +50,9 @@ class VoronoiController:
         """[E, A, 2] Voronoi/Lloyd waypoints for positions [E, A]."""
         return lloyd_relaxation(np.stack([x_km, y_km], axis=-1), self.radius_km, self.iterations + 1)
 
-    def act(self, sim, state, observed) -> np.ndarray:
-        x, y, alt = state.x_km, state.y_km, state.alt_km
-        due = (state.step % self.interval_steps) == 0
+    def act(self, view: ForecastView, observed: Observed | None) -> np.ndarray:
+        x, y, alt = view.x_km, view.y_km, view.alt_km
+        due = (view.step % self.interval_steps) == 0
         if self._waypoints is None:
             self._waypoints = np.zeros((*x.shape, 2))
             due = np.ones_like(due)
@@ -59,10 +60,9 @@ class VoronoiController:
             self._waypoints[due] = self.assign_waypoints(x[due], y[due])
         wx, wy = self._waypoints[..., 0], self._waypoints[..., 1]
 
-        forecast = sim.winds.forecast
-        lat, lon = sim.latlon(state)
-        uv, _ = forecast.column(state.time_s[:, None], lat, lon, self._columns)  # [E, A, L] complex, m/s
-        vx, vy = ground_velocity_kmps(uv.real, uv.imag, lat[..., None], sim.lat0)
+        lat, _ = view.latlon(x, y)
+        uv, _ = view.forecast_column(view.time_s[:, None], x, y, self._columns)  # [E, A, L] complex, m/s
+        vx, vy = view.ground_velocity_kmps(uv.real, uv.imag, lat[..., None])
         heading = vx + 1j * vy
         to_wp = (wx - x) + 1j * (wy - y)
         miss = np.abs(np.angle(heading * np.conj(to_wp)[..., None]))  # [E, A, L] in [0, pi]
@@ -73,7 +73,7 @@ class VoronoiController:
             current = np.take_along_axis(miss, self._level[..., None], axis=-1)[..., 0]
             better = np.take_along_axis(miss, best[..., None], axis=-1)[..., 0] < current - self.hysteresis_rad
             self._level = np.where(better, best, self._level)
-        target_km = forecast.alt_km[self._level]
+        target_km = view.levels_km[self._level]
         dz = target_km - alt
         action = np.where(dz > self.tolerance_km, ASCEND, np.where(dz < -self.tolerance_km, DESCEND, MAINTAIN))
         self._extras = {

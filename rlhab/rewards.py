@@ -1,0 +1,95 @@
+"""The team reward, the one place it is computed: pure functions of state arrays [E, A].
+
+`team_terms` measures the team (who is inside the circle, how spread out the ones inside are);
+a reward turns those terms into one number per episode and step. The environment, the
+trainer's batched env, rollouts and the metrics all go through here, so a change here is a
+change everywhere. Rewards are selected by name with ``reward.kind`` in the profile; a new
+reward is one new function registered in `REWARDS`.
+
+The paper's reward (eqs. 5-8):
+
+    R_team = w_c * N_in / N + w_d * R_disp
+    R_disp = min(mean pairwise distance of balloons inside / d_target, 1)   if N_in >= 2, else 0
+    d_target = R / sqrt(N)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+
+def distances_km(x_km: np.ndarray, y_km: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(distance to the centre [..., A], pairwise distances [..., A, A])."""
+    d_goal = np.hypot(x_km, y_km)
+    pair = np.hypot(x_km[..., :, None] - x_km[..., None, :], y_km[..., :, None] - y_km[..., None, :])
+    return d_goal, pair
+
+
+def mean_pairwise_inside_km(pair_km: np.ndarray, inside: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(mean distance over pairs i < j both inside [...], number inside [...]); 0 where < 2 inside."""
+    n_in = inside.sum(axis=-1)
+    both = inside[..., :, None] & inside[..., None, :]
+    total = np.where(both, pair_km, 0.0).sum(axis=(-1, -2)) / 2.0  # each pair counted twice
+    n_pairs = n_in * (n_in - 1) / 2.0
+    mean = np.divide(total, n_pairs, out=np.zeros_like(total, dtype=np.float64), where=n_pairs > 0)
+    return mean, n_in
+
+
+@dataclass(frozen=True)
+class TeamTerms:
+    """The team's state as the reward sees it; arrays [..., A] per balloon, [...] per team."""
+
+    x_km: np.ndarray  # [..., A]
+    y_km: np.ndarray  # [..., A]
+    alt_km: np.ndarray  # [..., A]
+    radius_km: float
+    distance_km: np.ndarray  # [..., A] to the centre
+    pair_km: np.ndarray  # [..., A, A] between balloons
+    inside: np.ndarray  # [..., A] bool, distance <= R
+    n_inside: np.ndarray  # [...] N_in
+    coverage: np.ndarray  # [...] N_in / N
+    mean_separation_km: np.ndarray  # [...] mean distance over pairs inside (0 when < 2 inside)
+    dispersion: np.ndarray  # [...] R_disp
+
+
+def team_terms(x_km: np.ndarray, y_km: np.ndarray, alt_km: np.ndarray, radius_km: float, inside: np.ndarray | None = None) -> TeamTerms:
+    """Measure a team at positions [..., A]. `inside` defaults to distance <= R; pass it to
+    score recorded steps with the inside flags they were recorded with."""
+    n = x_km.shape[-1]
+    d_goal, pair = distances_km(x_km, y_km)
+    if inside is None:
+        inside = d_goal <= radius_km
+    mean_sep, n_in = mean_pairwise_inside_km(pair, inside)
+    d_target = radius_km / math.sqrt(n)
+    return TeamTerms(
+        x_km=x_km,
+        y_km=y_km,
+        alt_km=alt_km,
+        radius_km=radius_km,
+        distance_km=d_goal,
+        pair_km=pair,
+        inside=inside,
+        n_inside=n_in,
+        coverage=n_in / n,
+        mean_separation_km=mean_sep,
+        dispersion=np.where(n_in >= 2, np.minimum(mean_sep / d_target, 1.0), 0.0),
+    )
+
+
+def paper_reward(team: TeamTerms, settings) -> np.ndarray:
+    """[...] w_c * N_in / N + w_d * R_disp, the weights from the profile's `reward` section."""
+    return settings.coverage_weight * team.coverage + settings.dispersion_weight * team.dispersion
+
+
+# name -> reward(team terms, the profile's reward section) -> [...] one number per team
+REWARDS: dict[str, Callable[[TeamTerms, object], np.ndarray]] = {"paper": paper_reward}
+
+
+def reward_function(settings) -> Callable[[TeamTerms], np.ndarray]:
+    """The reward `settings.kind` names (the profile validated it), bound to its settings."""
+    reward = REWARDS[settings.kind]
+    return lambda team: reward(team, settings)
