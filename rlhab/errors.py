@@ -6,7 +6,16 @@ that escapes is a bug, and shows as a traceback on purpose.
 
 
 class RlhabError(Exception):
-    """Bad input from the user (profile, data file, CLI argument). str(err) is the one line."""
+    """Bad input from the user (profile, data file, argument). str(err) is the one line.
+
+    A message about one argument starts with the parameter's name (``episodes 0: must be at
+    least 1``) and `param` names it, so a front end can say it its own way: the CLI shows the
+    flag (``--episodes 0: ...``).
+    """
+
+    def __init__(self, message: str, *, param: str | None = None):
+        super().__init__(message)
+        self.param = param
 
 
 class ProfileError(RlhabError):

@@ -14,12 +14,16 @@ import copy
 import math
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal, Mapping, get_args
+from typing import Annotated, Any, Literal, Mapping, get_args
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
 from rlhab.errors import ProfileError
+
+
+DEFAULT_PROFILE = "six_agents.yaml"
+Seed = Annotated[int, Field(ge=0, le=2**63 - 1, description="seeds episodes (and a run's networks and draws)")]
 
 
 class _Section(BaseModel):
@@ -104,12 +108,13 @@ class BaselineSection(_Section):
 
 
 class QMIXSection(_Section):
-    """The learner's settings (`rlhab.marl.QMIXConfig` has the same fields and defaults, except
-    decision_interval_steps, 1 there: on a generic env every step is a decision).
+    """The learner's settings: the one place of their defaults and bounds. A profile's `qmix:`
+    section is this; `rlhab.marl.QMIXConfig` is this plus a run's seed and device.
 
     The defaults are settings that learn within a practical CPU budget; the paper's values are
-    noted where they differ (1-minute decisions, 4 x 256 agent layers, lr 1e-6, raw rewards,
-    epsilon decay over 2 M steps).
+    noted where they differ (4 x 256 agent layers, lr 1e-6, raw rewards, epsilon decay over 2 M
+    steps). decision_interval_steps defaults to 1, every step a decision, as on any PettingZoo
+    env; the bundled profiles hold actions 10 steps.
     """
 
     mixer: Literal["qmix", "vdn", "none"] = "qmix"
@@ -118,7 +123,7 @@ class QMIXSection(_Section):
     batch_size: int = Field(128, ge=1)
     buffer_size: int = Field(1_000_000, ge=1)
     gamma: float = Field(0.99, ge=0.0, le=1.0, description="discount per decision")
-    decision_interval_steps: int = Field(10, ge=1, le=1000, description="steps an action is held, like the baseline's reassign interval (paper: 1)")
+    decision_interval_steps: int = Field(1, ge=1, le=1000, description="steps an action is held (the bundled profiles: 10, like the baseline's reassign interval)")
     epsilon_start: float = Field(1.0, ge=0.0, le=1.0)
     epsilon_end: float = Field(0.05, ge=0.0, le=1.0)
     epsilon_decay_steps: int = Field(500_000, ge=1, description="paper: 2 M")
@@ -148,7 +153,7 @@ class Profile(_Section):
     """A whole mission: team, region, episode, winds, observation, reward, controllers."""
 
     agents: int = Field(6, ge=1, le=64)
-    seed: int = Field(0, ge=0, le=2**63 - 1)
+    seed: Seed = 0
     region: Region = Region()
     episode: Episode = Episode()
     winds: Winds = Winds()
@@ -222,7 +227,7 @@ def _resolve(name_or_path: str | Path) -> tuple[str, str]:
 def parse_override(item: str) -> tuple[str, Any]:
     """'key.sub=value' -> ('key.sub', value), the value read as a YAML scalar or list."""
     if "=" not in item:
-        raise ProfileError(f"--set {item}: expected key=value (e.g. --set episode.steps=100)")
+        raise ProfileError(f"override {item}: expected key=value (e.g. episode.steps=100)", param="override")
     key, _, raw = item.partition("=")
     key = key.strip()
     try:
@@ -300,8 +305,10 @@ def profile_from_dict(data: Mapping[str, Any], source: str = "custom") -> Profil
         raise ProfileError(_describe(err, data, source)) from None
 
 
-def load_profile(name_or_path: str | Path | Profile = "six_agents.yaml", overrides: Mapping[str, Any] | None = None) -> Profile:
-    """Find, parse, override and validate a profile."""
+def load_profile(name_or_path: str | Path | Profile | None = None, overrides: Mapping[str, Any] | None = None) -> Profile:
+    """Find, parse, override and validate a profile (None: `DEFAULT_PROFILE`)."""
+    if name_or_path is None:
+        name_or_path = DEFAULT_PROFILE
     if isinstance(name_or_path, Profile):
         if not overrides:
             return name_or_path

@@ -1,13 +1,17 @@
 """The learner's known traps: double-Q off-by-one, truncation, schedules, replay and config."""
 
+from typing import get_args
+
 import numpy as np
 import pytest
 import torch
 
+from qmix_helpers import TwoStepGame
 from rlhab.errors import RlhabError
-from rlhab.marl.qmix import QMIXConfig, double_q_targets, linear_epsilon
+from rlhab.marl.networks import MIXERS
+from rlhab.marl.qmix import QMIXConfig, Trainer, check_device, double_q_targets, linear_epsilon, train
 from rlhab.marl.replay import ReplayBuffer
-from rlhab.marl.vec import coverage_replay_fields
+from rlhab.marl.vec import ParallelVecEnv, coverage_replay_fields
 from rlhab.profile import QMIXSection
 
 
@@ -75,30 +79,54 @@ def test_replay_ring_overwrites_the_oldest_and_round_trips():
     assert all(np.array_equal(a[k], b[k]) for k in a)
 
 
-def test_config_has_the_profile_sections_fields_and_defaults():
-    section = QMIXSection()
-    cfg = QMIXConfig()
-    for name, value in section.model_dump().items():
-        if name == "decision_interval_steps":  # a generic env's steps are decisions: 1; rlhab's: 10 minutes
-            assert (cfg.decision_interval_steps, value) == (1, 10)
-            continue
-        assert getattr(cfg, name) == value, name
-    for name in ("mixer", "total_steps", "lr", "batch_size", "buffer_size", "gamma", "epsilon_start", "epsilon_end",
-                 "epsilon_decay_steps", "target_update_interval", "hidden_sizes", "seed", "updates_per_env_step"):
-        assert hasattr(cfg, name)
+def test_config_is_the_profile_section_plus_seed_and_device():
+    assert issubclass(QMIXConfig, QMIXSection)
+    assert list(QMIXConfig.model_fields) == [*QMIXSection.model_fields, "seed", "device"]  # run.json's key order
+    cfg, section = QMIXConfig(), QMIXSection()
+    assert {k: getattr(cfg, k) for k in QMIXSection.model_fields} == section.model_dump()
+    assert cfg.decision_interval_steps == section.decision_interval_steps == 1  # the one default (bundled profiles: 10)
+    assert (cfg.seed, cfg.device) == (0, "cpu")
+    assert set(get_args(QMIXSection.model_fields["mixer"].annotation)) == set(MIXERS)
+
+
+def test_config_round_trips_through_its_dict_with_the_types_it_was_given():
+    cfg = QMIXConfig(total_steps=40, hidden_sizes=(8, 4), lr=0.01, seed=3)
+    d = cfg.to_dict()
+    assert d["hidden_sizes"] == [8, 4] and d["seed"] == 3 and d["device"] == "cpu"
+    assert QMIXConfig.from_dict({**d, "not_a_setting": 1}) == cfg
 
 
 @pytest.mark.parametrize(
-    "change, message",
-    [({"mixer": "sum"}, "allowed: qmix, vdn, none"), ({"gamma": 1.5}, "qmix.gamma"), ({"updates_per_env_step": 0}, "must be > 0"),
-     ({"device": "tpu"}, "allowed: cpu, cuda")],
+    "change, message, param",
+    [({"mixer": "sum"}, "mixer 'sum': Input should be 'qmix', 'vdn' or 'none'", "mixer"),
+     ({"gamma": 1.5}, "gamma 1.5: Input should be less than or equal to 1", "gamma"),
+     ({"updates_per_env_step": 0}, "updates_per_env_step 0: Input should be greater than 0", "updates_per_env_step"),
+     ({"hidden_sizes": (8, 0)}, "hidden_sizes (8, 0): must be a list of positive layer widths", "hidden_sizes"),
+     ({"seed": -1}, "seed -1: Input should be greater than or equal to 0", "seed"),
+     ({"device": "tpu"}, "device 'tpu': Input should be 'cpu' or 'cuda'", "device")],
 )
-def test_bad_config_is_one_clear_error(change, message):
-    with pytest.raises(RlhabError, match=message):
-        QMIXConfig(**change).validate()
+def test_bad_config_is_one_error_naming_the_parameter(change, message, param):
+    with pytest.raises(RlhabError) as info:
+        QMIXConfig(**change)
+    assert str(info.value) == message and info.value.param == param
+
+
+def test_an_unknown_setting_is_refused():
+    with pytest.raises(RlhabError, match="lr_decay: not a QMIXConfig setting"):
+        QMIXConfig(lr_decay=0.5)
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="CUDA present")
 def test_cuda_without_cuda_is_a_clear_error():
-    with pytest.raises(RlhabError, match="--device cuda: CUDA is not available"):
-        QMIXConfig(device="cuda").validate()
+    with pytest.raises(RlhabError, match="device cuda: CUDA is not available") as info:
+        check_device("cuda")
+    assert info.value.param == "device"
+
+
+def test_loading_a_checkpoint_into_a_trainer_with_another_buffer_size_names_it():
+    small = dict(total_steps=8, num_envs=2, batch_size=2, learning_starts=0, hidden_sizes=(4,), mixer_embed_dim=2)
+    trainer = train(QMIXConfig(buffer_size=100, **small), ParallelVecEnv(TwoStepGame, 2, 0))
+    other = Trainer(QMIXConfig(buffer_size=50, **small), ParallelVecEnv(TwoStepGame, 2, 0))
+    with pytest.raises(RlhabError, match="buffer_size 50: the checkpoint's replay holds 100 transitions") as info:
+        other.load_state_dict(trainer.state_dict())
+    assert info.value.param == "buffer_size"

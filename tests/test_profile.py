@@ -115,8 +115,9 @@ def test_cli_overrides_become_a_valid_profile():
 
 
 def test_override_without_equals_is_refused():
-    with pytest.raises(ProfileError, match=r"--set episode\.steps: expected key=value"):
+    with pytest.raises(ProfileError, match=r"^override episode\.steps: expected key=value") as info:
         parse_override("episode.steps")
+    assert info.value.param == "override"  # the CLI shows it as --set
 
 
 # ---- every kind of bad profile: one line naming the key (or file), the value, what is allowed -----

@@ -28,69 +28,41 @@ import math
 import signal
 import threading
 import time
-from dataclasses import asdict, dataclass, fields
-from typing import Callable
+from dataclasses import dataclass
+from typing import Callable, Literal
 
 import numpy as np
 import torch
+from pydantic import ValidationError
 from torch import nn
 
 from rlhab.errors import RlhabError
-from rlhab.marl.networks import MIXERS, AgentNet, build_mixer
+from rlhab.marl.networks import AgentNet, build_mixer
 from rlhab.marl.replay import ReplayBuffer
-from rlhab.marl.vec import ParallelVecEnv, VecEnv
+from rlhab.marl.vec import VecEnv
+from rlhab.profile import QMIXSection, Seed
 
 
-@dataclass(frozen=True)
-class QMIXConfig:
-    mixer: str = "qmix"  # "qmix" | "vdn" | "none" (independent Q-learning)
-    total_steps: int = 2_000_000  # environment steps: one step of one episode
-    lr: float = 5e-4  # Adam learning rate (the paper: 1e-6)
-    batch_size: int = 128  # transitions per update
-    buffer_size: int = 1_000_000  # replay capacity in transitions
-    gamma: float = 0.99  # discount per decision (per replay transition)
-    decision_interval_steps: int = 1  # environment steps an action is held (rlhab's own env; the paper: 1)
-    epsilon_start: float = 1.0  # exploration at step 0 ...
-    epsilon_end: float = 0.05  # ... falling linearly to this ...
-    epsilon_decay_steps: int = 500_000  # ... over this many environment steps (the paper: 2 M)
-    target_update_interval: int = 200  # updates between hard target copies (tau = 0)
-    tau: float = 0.0  # soft target update rate per update; 0 means hard copies
-    hidden_sizes: tuple[int, ...] = (128, 128)  # agent MLP (the paper: 4 x 256)
-    mixer_embed_dim: int = 64  # QMIX mixing embedding (the paper: 64)
-    num_envs: int = 64  # episodes simulated in parallel
-    updates_per_env_step: float = 0.025  # gradient updates per environment step, whatever num_envs is
-    grad_clip: float = 10.0  # max gradient norm
-    learning_starts: int = 10_000  # environment steps before the first update
-    reward_scale: float = 0.01  # rewards are multiplied by this in the TD target (Q of order 100)
-    eval_interval_steps: int = 100_000  # environment steps between greedy evaluations
-    eval_episodes: int = 16  # held-out episodes per evaluation
-    checkpoint_interval_steps: int = 100_000  # environment steps between checkpoints
-    log_interval_steps: int = 10_000  # environment steps between metric rows
-    seed: int = 0  # seeds networks, exploration, replay sampling and the training episodes
-    device: str = "cpu"  # "cpu" or "cuda"
+class QMIXConfig(QMIXSection):
+    """A run's learner settings: a profile's `qmix:` section (where every default and bound is)
+    plus the seed and the device. Keyword fields, frozen; a bad value raises one RlhabError."""
 
-    def validate(self) -> "QMIXConfig":
-        if self.mixer not in MIXERS:
-            raise RlhabError(f"qmix.mixer = {self.mixer!r} is not allowed (allowed: {', '.join(MIXERS)})")
-        positive = ("total_steps", "lr", "batch_size", "buffer_size", "epsilon_decay_steps", "target_update_interval", "decision_interval_steps",
-                    "num_envs", "updates_per_env_step", "grad_clip", "reward_scale", "eval_interval_steps",
-                    "eval_episodes", "checkpoint_interval_steps", "log_interval_steps")  # fmt: skip
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise RlhabError(f"qmix.{name} = {getattr(self, name)!r} is not allowed: must be > 0")
-        for name in ("gamma", "epsilon_start", "epsilon_end", "tau"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise RlhabError(f"qmix.{name} = {getattr(self, name)!r} is not allowed: must lie in [0, 1]")
-        if not self.hidden_sizes or any(h < 1 for h in self.hidden_sizes):
-            raise RlhabError(f"qmix.hidden_sizes = {list(self.hidden_sizes)} is not allowed: positive layer widths")
-        if self.device not in ("cpu", "cuda"):
-            raise RlhabError(f"--device {self.device}: not allowed (allowed: cpu, cuda)")
-        if self.device == "cuda" and not torch.cuda.is_available():
-            raise RlhabError(f"--device cuda: CUDA is not available here (torch {torch.__version__}); use --device cpu")
-        return self
+    seed: Seed = 0  # seeds networks, exploration, replay sampling and the training episodes
+    device: Literal["cpu", "cuda"] = "cpu"
+
+    def __init__(self, **settings):
+        try:
+            super().__init__(**settings)
+        except ValidationError as err:
+            first = err.errors()[0]
+            name = ".".join(str(p) for p in first["loc"] if not isinstance(p, int))
+            if first["type"] == "extra_forbidden":
+                raise RlhabError(f"{name}: not a QMIXConfig setting (allowed: {', '.join(type(self).model_fields)})") from None
+            value = settings.get(str(first["loc"][0]))
+            raise RlhabError(f"{name} {value!r}: {first['msg'].removeprefix('Value error, ')}", param=name) from None
 
     def to_dict(self) -> dict:
-        d = asdict(self)
+        d = self.model_dump()
         d["hidden_sizes"] = list(self.hidden_sizes)
         return d
 
@@ -103,11 +75,16 @@ class QMIXConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "QMIXConfig":
-        known = {f.name for f in fields(cls)}
-        kw = {k: v for k, v in d.items() if k in known}
-        if "hidden_sizes" in kw:
-            kw["hidden_sizes"] = tuple(int(h) for h in kw["hidden_sizes"])
-        return cls(**kw)
+        """The settings of `d` that QMIXConfig knows (a checkpoint's or run.json's `config`)."""
+        return cls(**{k: v for k, v in d.items() if k in cls.model_fields})
+
+
+def check_device(device: str) -> None:
+    """A torch device this machine has: cpu, or cuda where CUDA is available."""
+    if device not in ("cpu", "cuda"):
+        raise RlhabError(f"device {device}: not allowed (allowed: cpu, cuda)", param="device")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise RlhabError(f"device cuda: CUDA is not available here (torch {torch.__version__}); use device=cpu", param="device")
 
 
 def linear_epsilon(cfg: QMIXConfig, env_steps: int) -> float:
@@ -143,6 +120,7 @@ class QLearner:
 
     def __init__(self, cfg: QMIXConfig, n_agents: int, obs_size: int, state_size: int, n_actions: int):
         self.cfg, self.n_agents, self.n_actions = cfg, n_agents, n_actions
+        check_device(cfg.device)
         self.device = torch.device(cfg.device)
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(cfg.seed)
@@ -224,7 +202,7 @@ class Trainer:
     """Everything a run is: learner, replay, environments, counters, RNGs. `state_dict` is a checkpoint."""
 
     def __init__(self, cfg: QMIXConfig, venv: VecEnv):
-        self.cfg, self.venv = cfg.validate(), venv
+        self.cfg, self.venv = cfg, venv
         self.learner = QLearner(cfg, venv.n_agents, venv.obs_size, venv.state_size, venv.n_actions)
         self.replay = ReplayBuffer(cfg.buffer_size, venv.replay_fields, venv.n_agents)
         self.act_rng, self.sample_rng = _rng(cfg.seed, 1), _rng(cfg.seed, 2)
@@ -392,20 +370,3 @@ def _episode_means(recent: list[dict], prefix: str = "") -> dict:
     if not recent:
         return {}
     return {prefix + k: float(np.mean([r[k] for r in recent])) for k in recent[0]}
-
-
-# ---------------------------------------------------------------------------------------------
-def train_qmix(env_fn: Callable[[], object], cfg: QMIXConfig):
-    """Train on any PettingZoo ParallelEnv (Discrete actions, Box observations, `state()`).
-
-    `env_fn()` makes a fresh env; cfg.num_envs copies are stepped side by side. Returns the
-    greedy decentralised `QMIXPolicy`.
-    """
-    from rlhab.marl.policy import QMIXPolicy
-
-    cfg = cfg.validate()
-    if cfg.decision_interval_steps != 1:
-        raise RlhabError("train_qmix: decision_interval_steps must be 1 on a PettingZoo env (actions are not held there)")
-    venv = ParallelVecEnv(env_fn, cfg.num_envs, cfg.seed)
-    tr = train(cfg, venv)
-    return QMIXPolicy.from_trainer(tr)

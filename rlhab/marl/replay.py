@@ -13,6 +13,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from rlhab.errors import RlhabError
+
 FieldSpec = dict[str, tuple[tuple[int, ...], np.dtype]]
 
 
@@ -55,8 +57,15 @@ class ReplayBuffer:
         }
 
     def load_state_dict(self, sd: dict) -> None:
-        if int(sd["capacity"]) != self.capacity or set(sd["fields"]) != set(self.data):
-            raise ValueError("replay checkpoint does not match this buffer's capacity or fields")
+        if int(sd["capacity"]) != self.capacity:
+            raise RlhabError(
+                f"buffer_size {self.capacity}: the checkpoint's replay holds {int(sd['capacity'])} transitions; "
+                "resume with the checkpoint's own settings",
+                param="buffer_size",
+            )
+        if set(sd["fields"]) != set(self.data):
+            raise RlhabError(f"replay checkpoint: fields {', '.join(sorted(sd['fields']))} are not this environment's "
+                             f"({', '.join(sorted(self.data))})")  # fmt: skip
         self.pos, self.size = int(sd["pos"]), int(sd["size"])
         for k, t in sd["fields"].items():
             self.data[k][: self.size] = t.numpy()

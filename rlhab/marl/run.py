@@ -26,7 +26,7 @@ import torch
 
 from rlhab.errors import RlhabError
 from rlhab.marl.policy import QMIXPolicy, load_checkpoint, run_profile, save_checkpoint
-from rlhab.marl.qmix import Callbacks, QMIXConfig, Trainer, train
+from rlhab.marl.qmix import Callbacks, QMIXConfig, Trainer, check_device, train
 from rlhab.marl.vec import EVAL_SEED_OFFSET, TRAIN_SEED_OFFSET, CoverageVecEnv
 from rlhab.profile import Profile, load_profile
 from rlhab.sim import Simulator
@@ -91,13 +91,14 @@ class _Curves:
 
 
 def train_run(
-    profile: Profile | str = "six_agents.yaml",
+    profile: Profile | str | None = None,
     *,
     steps: int | None = None,
     seed: int | None = None,
     out: Path | None = None,
     resume: Path | None = None,
     device: str = "cpu",
+    threads: int | None = None,
     store: Store | None = None,
     progress: Callable[[dict], None] | None = None,
     winds=None,
@@ -107,34 +108,41 @@ def train_run(
 
     The Ctrl-C of a user writes last.pt and re-raises KeyboardInterrupt after the folder is whole.
     `winds` (a loaded `Winds` for the profile) saves loading them again; `started(run_dir)` is
-    called once the folder is set up and training begins.
+    called once the folder is set up and training begins. `threads` sets torch's CPU threads for
+    the process (None: torch's choice); `profile` None is the default profile.
     """
+    if steps is not None and steps < 1:
+        raise RlhabError(f"steps {steps}: must be at least 1", param="steps")
+    if threads is not None and threads < 1:
+        raise RlhabError(f"threads {threads}: must be at least 1", param="threads")
+    check_device(device)
+    if threads:
+        torch.set_num_threads(threads)
     store = store or Store.default()
     meta_prev: dict = {}
     ckpt = None
     if resume is not None:
         run_dir = Path(resume)
         if not (run_dir / "profile.yaml").is_file() or not (run_dir / "run.json").is_file():
-            raise RlhabError(f"--resume {run_dir}: not a training run folder (needs profile.yaml and run.json)")
+            raise RlhabError(f"resume {run_dir}: not a training run folder (needs profile.yaml and run.json)", param="resume")
         meta_prev = json.loads((run_dir / "run.json").read_text(encoding="utf-8"))
         if meta_prev.get("kind") != "train":
-            raise RlhabError(f"--resume {run_dir}: run.json says kind {meta_prev.get('kind')!r}, not 'train'")
+            raise RlhabError(f"resume {run_dir}: run.json says kind {meta_prev.get('kind')!r}, not 'train'", param="resume")
         profile = run_profile(run_dir)
         if (run_dir / "checkpoints" / "last.pt").is_file():
             ckpt = load_checkpoint(run_dir / "checkpoints" / "last.pt")
         prev_cfg = QMIXConfig.from_dict(ckpt["config"] if ckpt else meta_prev["config"])
         if seed is not None and seed != prev_cfg.seed:
-            raise RlhabError(f"--seed {seed}: this run was started with seed {prev_cfg.seed}; leave --seed out to resume")
+            raise RlhabError(f"seed {seed}: this run was started with seed {prev_cfg.seed}, which resuming keeps", param="seed")
         cfg = QMIXConfig.from_dict({**prev_cfg.to_dict(), "device": device, "total_steps": steps or prev_cfg.total_steps})
     else:
         profile = load_profile(profile)
         cfg = QMIXConfig.from_profile(profile, seed=seed, device=device, total_steps=steps)
         run_dir = Path(out) if out is not None else store.new_run_dir("train", Path(profile.name).stem)
         if (run_dir / "run.json").exists():
-            raise RlhabError(f"--out {run_dir}: already holds a run (use --resume {run_dir} to continue it)")
+            raise RlhabError(f"out {run_dir}: already holds a run (continue it with resume={run_dir})", param="out")
         run_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(run_dir / "profile.yaml", profile.to_yaml())
-    cfg = cfg.validate()
 
     winds = winds if winds is not None else load_winds(profile, store)
     sim = Simulator(profile, winds)
