@@ -183,7 +183,7 @@ def run_benchmarks(names: list[str] | None = None, quick: bool = False) -> dict:
         if name not in BENCHMARKS:
             from rlhab.errors import RlhabError
 
-            raise RlhabError(f"--only {name}: unknown benchmark (allowed: {', '.join(BENCHMARKS)})")
+            raise RlhabError(f"names {name}: unknown benchmark (allowed: {', '.join(BENCHMARKS)})", param="names")
         kwargs = {"min_seconds": 0.2, "repeats": 1} if quick else {}
         result.update(BENCHMARKS[name](**kwargs))
     return result

@@ -153,6 +153,27 @@ def test_guarded_turns_user_errors_into_exit_2_and_ctrl_c_into_130(capsys):
     assert info.value.exit_code == 130
 
 
+def test_library_parameters_are_shown_as_the_commands_flags():
+    import typer
+
+    from rlhab.cli.common import command_flags, flag_message
+    from rlhab.errors import RlhabError
+
+    def cmd(episodes: int = typer.Option(1, "--episodes", "-n"), out: str = typer.Option(None, "--out"),
+            resume: str = typer.Option(None, "--resume"), steps: int = typer.Option(None, "--steps")) -> None: ...  # fmt: skip
+
+    flags = command_flags(cmd)
+    assert flags == {"episodes": "--episodes", "out": "--out", "resume": "--resume", "steps": "--steps", "out_dir": "--out"}
+    assert flag_message(RlhabError("episodes 0: must be at least 1", param="episodes"), flags) == "--episodes 0: must be at least 1"
+    assert flag_message(RlhabError("out_dir x: not a folder", param="out_dir"), flags) == "--out x: not a folder"  # an alias
+    assert flag_message(RlhabError("out r: has a run (continue it with resume=r)", param="out"), flags) == "--out r: has a run (continue it with --resume r)"
+    assert flag_message(RlhabError("steps: too many", param="steps"), flags) == "--steps: too many"
+    assert flag_message(RlhabError("too many", param="steps"), flags) == "--steps: too many"
+    # a parameter this command has no flag for, and a profile key that ends like one, stay as they are
+    assert flag_message(RlhabError("mixer 'sum': not allowed", param="mixer"), flags) == "mixer 'sum': not allowed"
+    assert flag_message(RlhabError("e.g. episode.steps=100"), flags) == "e.g. episode.steps=100"
+
+
 def test_the_library_never_imports_typer_or_rich():
     code = (
         "import sys\n"

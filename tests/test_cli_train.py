@@ -69,7 +69,9 @@ def test_cuda_on_a_cpu_machine_is_one_line(shared_winds, tmp_path):
 @pytest.mark.parametrize(
     "args, culprit",
     [
-        (["--steps", "0"], "--steps 0"),
+        (["--steps", "0"], "--steps 0: must be at least 1"),
+        (["--threads", "0"], "--threads 0: must be at least 1"),
+        (["--seed", "-1"], "--seed -1"),
         (["--device", "tpu"], "--device tpu"),
         (["--set", "qmix.mixer=sum"], "qmix.mixer"),
         (["--set", "qmix.decision_interval_steps=7"], "qmix.decision_interval_steps"),
@@ -88,8 +90,9 @@ def test_bad_arguments_give_one_line_and_status_2(shared_winds, tmp_path, args, 
 def test_resume_refuses_a_new_profile_and_an_occupied_out(shared_winds, tmp_path):
     out = tmp_path / "run"
     train_run(tiny_profile(**{"qmix.total_steps": 40}), out=out)
-    r1 = CliRunner().invoke(app, ["train", "--resume", str(out), "--profile", "four_agents.yaml"])
-    assert r1.exit_code == 2 and "leave out --profile" in r1.output
+    for given in ("four_agents.yaml", "six_agents.yaml"):  # the default, given, is given
+        r1 = CliRunner().invoke(app, ["train", "--resume", str(out), "--profile", given])
+        assert r1.exit_code == 2 and "leave out --profile" in r1.output
     r2 = CliRunner().invoke(app, ["train", *tiny_set_args(), "--out", str(out)])
     assert r2.exit_code == 2 and f"--resume {out}" in " ".join(r2.output.split())
 

@@ -44,18 +44,18 @@ def run_baseline(
     is called once the folder is known.
     """
     if episodes < 1:
-        raise RlhabError(f"--episodes {episodes}: must be at least 1")
+        raise RlhabError(f"episodes {episodes}: must be at least 1", param="episodes")
     if batch_size < 1:
-        raise RlhabError(f"--batch-size {batch_size}: must be at least 1")
+        raise RlhabError(f"batch_size {batch_size}: must be at least 1", param="batch_size")
     if not grid_km > 0 or grid_km > profile.region.coverage_radius_km:
-        raise RlhabError(f"--grid-km {grid_km:g}: must be > 0 and at most the coverage radius ({profile.region.coverage_radius_km:g} km)")
+        raise RlhabError(f"grid_km {grid_km:g}: must be > 0 and at most the coverage radius ({profile.region.coverage_radius_km:g} km)", param="grid_km")
     seed = profile.seed if seed is None else int(seed)
     if seed < 0:
-        raise RlhabError(f"--seed {seed}: must be >= 0")
+        raise RlhabError(f"seed {seed}: must be >= 0", param="seed")
     if out_dir is not None:
         out_dir = Path(out_dir).expanduser()
         if out_dir.exists() and not out_dir.is_dir():
-            raise RlhabError(f"--out {out_dir}: exists and is not a folder")
+            raise RlhabError(f"out_dir {out_dir}: exists and is not a folder", param="out_dir")
     store = store or Store.default()
     if winds is None:
         winds = load_winds(profile, store)

@@ -7,6 +7,7 @@ from typing import Optional
 
 import typer
 
+from rlhab.baseline import run_baseline
 from rlhab.cli.common import (
     ProfileOpt,
     SetOpt,
@@ -36,8 +37,6 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Voronoi partition + Lloyd's relaxation waypoints with greedy forecast-only altitude control."""
         from rich.progress import Progress
-
-        from rlhab.baseline import run_baseline
 
         prof = load_profile_cli(profile, set_)
         check_gif(animate)

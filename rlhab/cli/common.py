@@ -1,12 +1,16 @@
-"""Shared CLI plumbing: one console, the profile options, and the error boundary.
+"""Shared CLI plumbing: one console, the profile options, the error boundary and the flag names.
 
-Library errors (`RlhabError`) become one red line on stderr and exit status 2; Ctrl-C becomes
-exit status 130 after the command has had its chance to save.
+Library errors (`RlhabError`) become one red line on stderr and exit status 2, the parameter
+they name written as the command's flag (``episodes 0: ...`` -> ``--episodes 0: ...``); Ctrl-C
+becomes exit status 130 after the command has had its chance to save.
 """
 
 from __future__ import annotations
 
 import functools
+import inspect
+import os
+import re
 import sys
 from typing import Any, Callable, Optional
 
@@ -15,11 +19,14 @@ from rich.console import Console
 from rich.markup import escape
 
 from rlhab.errors import RlhabError
+from rlhab.metrics import METRIC_COLUMNS
+from rlhab.profile import DEFAULT_PROFILE, load_profile, parse_override
+from rlhab.report.animate import animate_episode
+from rlhab.runs import load_run
+
 
 def _width(stream) -> int | None:
     """Terminal width on a terminal; 120 columns when piped, so tables are not cut at 80."""
-    import os
-
     if os.environ.get("COLUMNS", "").isdigit():
         return int(os.environ["COLUMNS"])
     return None if stream.isatty() else 120
@@ -28,8 +35,45 @@ def _width(stream) -> int | None:
 console = Console(width=_width(sys.stdout))
 err_console = Console(stderr=True, width=_width(sys.stderr))
 
-ProfileOpt = typer.Option("six_agents.yaml", "--profile", "-p", help="bundled profile name or a YAML path")
+# None means "not given" (`rlhab train --resume` refuses a profile); the library resolves the default
+ProfileOpt = typer.Option(None, "--profile", "-p", help=f"bundled profile name or a YAML path (default: {DEFAULT_PROFILE})", show_default=False)
 SetOpt = typer.Option(None, "--set", help="override a profile key, e.g. --set episode.steps=100 (repeatable)")
+
+# library parameters whose name is not the command option's (the option's flag is shown for them)
+PARAM_ALIASES = {
+    "override": "set_",
+    "out_dir": "out",
+    "shown_episodes": "episodes_shown",
+    "resamples": "bootstrap",
+    "run_specs": "runs",
+    "names": "only",
+}
+
+
+def command_flags(fn: Callable[..., Any]) -> dict[str, str]:
+    """Library parameter name -> the long flag of the command's option that feeds it."""
+    flags = {}
+    for name, p in inspect.signature(fn).parameters.items():
+        decls = getattr(p.default, "param_decls", None) if isinstance(p.default, typer.models.OptionInfo) else None
+        long = [d for d in decls or () if d.startswith("--")]
+        if long:
+            flags[name] = long[0]
+    flags.update({lib: flags[opt] for lib, opt in PARAM_ALIASES.items() if opt in flags})
+    return flags
+
+
+def flag_message(err: RlhabError, flags: dict[str, str]) -> str:
+    """The error's line as the command's user knows it: the parameter it is about, and any
+    ``param=value`` hint, written as flags."""
+    text = str(err)
+    for param, flag in flags.items():
+        text = re.sub(rf"(?<![\w.-]){re.escape(param)}=", f"{flag} ", text)
+    param = getattr(err, "param", None)
+    if param in flags:
+        if text.startswith((f"{param} ", f"{param}:")):
+            return flags[param] + text[len(param) :]
+        return f"{flags[param]}: {text}"
+    return text
 
 
 def fail(message: str) -> None:
@@ -40,13 +84,14 @@ def fail(message: str) -> None:
 
 def guarded(fn: Callable[..., Any]) -> Callable[..., Any]:
     """Run a command body, turning user errors into one line and exit status 2."""
+    flags = command_flags(fn)
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
             return fn(*args, **kwargs)
         except RlhabError as err:
-            fail(str(err))
+            fail(flag_message(err, flags))
         except KeyboardInterrupt:
             err_console.print("[yellow]interrupted[/]")
             raise typer.Exit(130)
@@ -54,9 +99,8 @@ def guarded(fn: Callable[..., Any]) -> Callable[..., Any]:
     return wrapper
 
 
-def load_profile_cli(profile: str, sets: Optional[list[str]]):
-    from rlhab.profile import load_profile, parse_override
-
+def load_profile_cli(profile: str | None, sets: Optional[list[str]]):
+    """The profile of --profile (None: the default) with the --set overrides applied."""
     overrides = dict(parse_override(s) for s in (sets or []))
     return load_profile(profile, overrides)
 
@@ -76,8 +120,6 @@ def print_summary(summary: dict) -> None:
     """Mean ± std and median of every metric (the `rlhab baseline` / `rlhab evaluate` table)."""
     from rich.table import Table
 
-    from rlhab.metrics import METRIC_COLUMNS
-
     table = Table()
     table.add_column("metric")
     table.add_column("mean ± std", justify="right")
@@ -96,9 +138,6 @@ def check_gif(animate) -> None:
 
 def write_animation(run_dir, animate) -> None:
     """Render episode 0 of a finished run folder as a GIF and say where it went."""
-    from rlhab.report.animate import animate_episode
-    from rlhab.runs import load_run
-
     run = load_run(run_dir)
     path = animate_episode(run.trajectories(), run.profile, animate, episode=0)
     console.print(f"animation of episode 0 written to {path}", highlight=False)

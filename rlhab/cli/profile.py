@@ -7,6 +7,7 @@ from typing import Optional
 import typer
 
 from rlhab.cli.common import SetOpt, console, guarded, load_profile_cli
+from rlhab.profile import DEFAULT_PROFILE, bundled_profiles
 
 
 def register(app: typer.Typer) -> None:
@@ -16,14 +17,12 @@ def register(app: typer.Typer) -> None:
     @guarded
     def list_() -> None:
         """Names of the bundled profiles."""
-        from rlhab.profile import bundled_profiles
-
         for name in bundled_profiles():
             console.print(name)
 
     @group.command("show")
     @guarded
-    def show(profile: str = typer.Argument("six_agents.yaml"), set_: Optional[list[str]] = SetOpt) -> None:
+    def show(profile: str = typer.Argument(DEFAULT_PROFILE), set_: Optional[list[str]] = SetOpt) -> None:
         """Print a profile as rlhab resolves it (YAML)."""
         console.print(load_profile_cli(profile, set_).to_yaml(), highlight=False, end="")
 

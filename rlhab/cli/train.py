@@ -7,7 +7,7 @@ from typing import Optional
 
 import typer
 
-from rlhab.cli.common import ProfileOpt, SetOpt, console, err_console, guarded, load_profile_cli
+from rlhab.cli.common import ProfileOpt, SetOpt, console, err_console, fail, guarded, load_profile_cli
 
 
 def register(app: typer.Typer) -> None:
@@ -26,19 +26,10 @@ def register(app: typer.Typer) -> None:
         """Train QMIX (centralised training, decentralised execution); Ctrl-C saves and stops, --resume continues."""
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-        from rlhab.errors import RlhabError
-        from rlhab.marl.run import train_run
+        from rlhab.marl.run import train_run  # imports torch: not for `rlhab --help`
 
-        if steps is not None and steps < 1:
-            raise RlhabError(f"--steps {steps}: must be at least 1")
-        if threads is not None and threads < 1:
-            raise RlhabError(f"--threads {threads}: must be at least 1")
-        if resume is not None and (profile != "six_agents.yaml" or set_ or out is not None):
-            raise RlhabError("--resume: the run's own profile and folder are used; leave out --profile, --set and --out")
-        if threads:
-            import torch
-
-            torch.set_num_threads(threads)
+        if resume is not None and (profile is not None or set_ or out is not None):
+            fail("--resume: the run's own profile and folder are used; leave out --profile, --set and --out")
         prof = None if resume is not None else load_profile_cli(profile, set_)
         columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn(),
                    TextColumn("{task.fields[info]}"))  # fmt: skip
@@ -64,7 +55,7 @@ def register(app: typer.Typer) -> None:
 
             run_dir: list[Path] = []
             try:
-                result = train_run(prof, steps=steps, seed=seed, out=out, resume=resume, device=device, progress=progress,
+                result = train_run(prof, steps=steps, seed=seed, out=out, resume=resume, device=device, threads=threads, progress=progress,
                                    started=run_dir.append)  # fmt: skip
             except KeyboardInterrupt:
                 if run_dir:

@@ -24,7 +24,7 @@ def _episode_arrays(ds, episode: int) -> dict[str, np.ndarray]:
     episodes = [int(e) for e in ds["episode"].values]
     if int(episode) not in episodes:
         span = ", ".join(map(str, episodes)) if len(episodes) <= 10 else f"{min(episodes)}-{max(episodes)}"
-        raise RlhabError(f"--animate: episode {episode} is not in these trajectories (episodes {span})")
+        raise RlhabError(f"episode {episode} is not in these trajectories (episodes {span})", param="episode")
     one = ds.sel(episode=int(episode))
     out = {n: np.asarray(one[n].values) for n in ("x_km", "y_km", "altitude_km", "inside")}
     for n in ("waypoint_x_km", "waypoint_y_km"):
@@ -61,7 +61,7 @@ def animate_episode(
 
     out_path = Path(out_path)
     if out_path.suffix.lower() != ".gif":
-        raise RlhabError(f"--animate {out_path}: the file name must end in .gif")
+        raise RlhabError(f"out_path {out_path}: the file name must end in .gif", param="out_path")
     if not (fps > 0 and max_frames >= 2):
         raise RlhabError("animation: fps must be > 0 and max_frames at least 2")
     a = _episode_arrays(traj_dataset, episode)

@@ -228,11 +228,11 @@ def compare_report(
 ) -> ReportResult:
     """Build the whole comparison report into `out_dir` (default: a new folder under the store's reports/)."""
     if shown_episodes < 1:
-        raise RlhabError(f"--episodes-shown {shown_episodes}: must be at least 1")
+        raise RlhabError(f"shown_episodes {shown_episodes}: must be at least 1", param="shown_episodes")
     if resamples < 100:
-        raise RlhabError(f"--bootstrap {resamples}: use at least 100 resamples")
+        raise RlhabError(f"resamples {resamples}: use at least 100", param="resamples")
     if not grid_km > 0:
-        raise RlhabError(f"--grid-km {grid_km}: must be > 0")
+        raise RlhabError(f"grid_km {grid_km}: must be > 0", param="grid_km")
     progress = progress or (lambda stage: None)
     progress("reading runs")
     selection = select_runs(store, run_specs, reference)
@@ -244,7 +244,7 @@ def compare_report(
     progress("writing")
     out = Path(out_dir) if out_dir is not None else default_report_dir(store, reference)
     if out.exists() and not out.is_dir():
-        raise RlhabError(f"--out {out}: exists and is not a folder")
+        raise RlhabError(f"out_dir {out}: exists and is not a folder", param="out_dir")
     out.mkdir(parents=True, exist_ok=True)
     files: list[Path] = []
     for f in figs:

@@ -135,8 +135,8 @@ def resolve_run_dir(store: Store, spec: str) -> Path:
             if len(hits) == 1:
                 return hits[0]
             if len(hits) > 1:
-                raise StoreError(f"--runs {spec}: several runs of that name ({', '.join(str(h) for h in hits)}); give <kind>/{spec}")
-    raise StoreError(f"--runs {spec}: no such run folder (give a path, or a run name under {store.runs_dir})")
+                raise StoreError(f"run_specs {spec}: several runs of that name ({', '.join(str(h) for h in hits)}); give <kind>/{spec}", param="run_specs")
+    raise StoreError(f"run_specs {spec}: no such run folder (give a path, or a run name under {store.runs_dir})", param="run_specs")
 
 
 def _episode_span(rows: list[dict]) -> str:
@@ -270,8 +270,8 @@ def select_runs(store: Store, run_specs: list[str] | None = None, reference: str
             k = (run.kind, run.controller, *_team_key(run))
             if k in seen:
                 raise RlhabError(
-                    f"--runs: {seen[k].dir} and {run.dir} are both {run.kind} runs of {run.controller} for "
-                    f"{k[2]} ({k[3]} agents): give one per controller and profile"
+                    f"run_specs: {seen[k].dir} and {run.dir} are both {run.kind} runs of {run.controller} for "
+                    f"{k[2]} ({k[3]} agents): give one per controller and profile", param="run_specs",
                 )
             seen[k] = run
     else:
