@@ -14,8 +14,8 @@ from pathlib import Path
 from rlhab.metrics import episode_metrics
 from rlhab.profile import load_profile
 from rlhab.rollout import rollout
-from rlhab.runs import write_run
-from rlhab.store import Store, atomic_write_json, atomic_write_text
+from rlhab.runs import METRICS_COLUMNS, run_header, write_run, write_train_meta
+from rlhab.store import Store, atomic_write_text
 
 TINY = {"episode.steps": 40, "baseline.reassign_interval_steps": 5}
 
@@ -50,8 +50,7 @@ def make_run(store: Store, winds, profile, controller, kind: str, seed: int = 0,
 def make_train_run(store: Store, profile, rows: int = 30) -> Path:
     """A training run folder with a metrics.csv in the contract's columns (curves rising linearly)."""
     run_dir = store.new_run_dir("train", Path(profile.name).stem)
-    cols = ["env_steps", "episodes", "wall_s", "charts/episode_reward", "charts/group_twr", "charts/separation_ratio",
-            "charts/epsilon", "losses/td_loss", "losses/q_mean", "eval/episode_reward", "eval/group_twr", "eval/separation_ratio"]  # fmt: skip
+    cols = METRICS_COLUMNS
     lines = []
     for k in range(rows):
         row = {c: "" for c in cols}
@@ -66,10 +65,8 @@ def make_train_run(store: Store, profile, rows: int = 30) -> Path:
         w.writeheader()
         w.writerows(lines)
     atomic_write_text(run_dir / "profile.yaml", profile.to_yaml())
-    atomic_write_json(run_dir / "run.json", {
-        "kind": "train", "controller": "qmix", "profile": profile.name, "agents": profile.agents, "seed": 0,
-        "episodes": rows, "created": "2025-01-01T00:00:00+00:00", "status": "finished",
-    })  # fmt: skip
+    winds = {"forecast": profile.winds.forecast, "truth": profile.winds.truth}
+    write_train_meta(run_dir, {**run_header("train", "qmix", profile.name, profile.agents, 0, rows, winds, "2025-01-01T00:00:00+00:00"), "status": "finished"})
     return run_dir
 
 

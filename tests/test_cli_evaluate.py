@@ -52,7 +52,7 @@ def test_evaluate_writes_what_baseline_writes_on_the_same_episodes(shared_winds,
     assert ev_cols == b_cols
     assert [(r["episode"], r["seed"], r["start_time"]) for r in ev_rows] == [(r["episode"], r["seed"], r["start_time"]) for r in b_rows]
     run = load_run(ev)
-    assert run.meta["kind"] == "evaluate" and run.meta["controller"] == "qmix"
+    assert run.meta["schema"] == 1 and run.meta["kind"] == "evaluate" and run.meta["controller"] == "qmix"
     assert run.meta["train_run"] == str(trained) and run.meta["checkpoint"] == "best"
     assert len(json.loads((ev / "episodes.json").read_text())) == 3
     with xr.open_dataset(ev / "trajectories.nc") as a, xr.open_dataset(base / "trajectories.nc") as b:

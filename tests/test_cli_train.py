@@ -19,7 +19,8 @@ import rlhab.marl.run as marl_run
 from qmix_helpers import TINY, tiny_profile, tiny_set_args
 from rlhab.cli.main import app
 from rlhab.marl.policy import load_checkpoint
-from rlhab.marl.run import METRICS_COLUMNS, train_run
+from rlhab.marl.run import train_run
+from rlhab.runs import METRICS_COLUMNS
 
 RLHAB = str(Path(sys.executable).parent / "rlhab")  # the installed console script
 
@@ -42,7 +43,7 @@ def test_train_writes_the_run_folder_and_resumes_to_more_steps(shared_winds, tmp
     assert result.exit_code == 0, result.output
     assert "replay 88 bytes per transition" in " ".join(result.output.split())  # 3 agents: 3*6*4 + 8 + 3 + 4 + 1
     meta = json.loads((out / "run.json").read_text())
-    assert meta["kind"] == "train" and meta["controller"] == "qmix" and meta["agents"] == 3 and meta["seed"] == 3
+    assert meta["schema"] == 1 and meta["kind"] == "train" and meta["controller"] == "qmix" and meta["agents"] == 3 and meta["seed"] == 3
     assert meta["status"] == "finished" and meta["env_steps"] == 240
     assert meta["updates_per_env_step"] == TINY["qmix.updates_per_env_step"]
     # a decision is 4 episodes x 5 steps; updates start once replay holds a batch of 16 transitions
@@ -73,7 +74,7 @@ def test_cuda_on_a_cpu_machine_is_one_line(shared_winds, tmp_path):
         (["--device", "tpu"], "--device tpu"),
         (["--set", "qmix.mixer=sum"], "qmix.mixer"),
         (["--set", "qmix.decision_interval_steps=7"], "qmix.decision_interval_steps"),
-        (["--resume", "/nonexistent/run"], "--resume /nonexistent/run"),
+        (["--resume", "/nonexistent/run"], "resume /nonexistent/run"),
     ],
 )
 def test_bad_arguments_give_one_line_and_status_2(shared_winds, tmp_path, args, culprit):
@@ -91,7 +92,7 @@ def test_resume_refuses_a_new_profile_and_an_occupied_out(shared_winds, tmp_path
     r1 = CliRunner().invoke(app, ["train", "--resume", str(out), "--profile", "four_agents.yaml"])
     assert r1.exit_code == 2 and "leave out --profile" in r1.output
     r2 = CliRunner().invoke(app, ["train", *tiny_set_args(), "--out", str(out)])
-    assert r2.exit_code == 2 and f"--resume {out}" in " ".join(r2.output.split())
+    assert r2.exit_code == 2 and f"out {out}: already holds a run" in " ".join(r2.output.split())
 
 
 def _spawn(home: Path, out: Path, *extra: str) -> subprocess.Popen:

@@ -12,8 +12,9 @@ from qmix_helpers import tiny_profile
 from rlhab.errors import RlhabError
 from rlhab.marl.policy import load_checkpoint, load_policy
 from rlhab.marl.qmix import QMIXConfig, Trainer
-from rlhab.marl.run import METRICS_COLUMNS, train_run
+from rlhab.marl.run import train_run
 from rlhab.marl.vec import TRAIN_SEED_OFFSET, CoverageVecEnv
+from rlhab.runs import METRICS_COLUMNS
 from rlhab.sim import Simulator
 
 

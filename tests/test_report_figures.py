@@ -6,9 +6,10 @@ import pytest
 from rlhab.errors import RlhabError
 from rlhab.metrics import METRIC_COLUMNS
 from rlhab.report import figures as F
-from rlhab.report.compare import pick_episodes, read_training_metrics
+from rlhab.report.compare import pick_episodes
 from rlhab.report.labels import METRICS
 from rlhab.report.select import Team
+from rlhab.runs import read_train_metrics
 
 
 def test_every_metric_column_has_a_label():
@@ -49,9 +50,9 @@ def test_shown_episodes_spread_from_worst_to_best_baseline_twr():
 def test_training_metrics_read_empty_cells_as_missing(tmp_path):
     path = tmp_path / "metrics.csv"
     path.write_text("env_steps,charts/group_twr,eval/group_twr\n100,0.5,\n200,0.6,0.7\n")
-    cols = read_training_metrics(path)
+    cols = read_train_metrics(path)
     np.testing.assert_array_equal(cols["env_steps"], [100.0, 200.0])
     assert np.isnan(cols["eval/group_twr"][0]) and cols["eval/group_twr"][1] == 0.7
     path.write_text("steps\n1\n")
     with pytest.raises(RlhabError, match="no rows with an env_steps column"):
-        read_training_metrics(path)
+        read_train_metrics(path)

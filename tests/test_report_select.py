@@ -7,7 +7,8 @@ import pytest
 
 from rlhab.baseline import VoronoiController
 from rlhab.errors import RlhabError, StoreError
-from rlhab.report.select import resolve_run_dir, select_runs
+from rlhab.report.select import select_runs
+from rlhab.runs import resolve_run_dir
 from rlhab.store import Store
 from report_helpers import untrained_qmix, make_run, make_train_run, tiny_profile
 

@@ -13,7 +13,11 @@ from rlhab.baseline import VoronoiController
 from rlhab.errors import StoreError
 from rlhab.metrics import METRIC_COLUMNS, episode_metrics
 from rlhab.rollout import rollout
-from rlhab.runs import find_runs, load_run, partial_dir, trajectories_from_dataset, write_run
+from rlhab.runs import (
+    METRICS_COLUMNS, SCHEMA, MetricsLog, Run, TrainRun, create_train_folder, existing_checkpoint, find_runs, find_train_runs,
+    load_any, load_run, load_train_run, open_train_folder, partial_dir, read_meta, read_train_metrics, run_header,
+    trajectories_from_dataset, write_run, write_train_meta,
+)
 from rlhab.store import Store
 
 from baseline_helpers import tiny_profile
@@ -89,19 +93,101 @@ def test_find_runs_lists_finished_runs_newest_last(flown, tmp_path):
     assert [r.dir for r in find_runs(store)] == [older, newer]
     assert [r.dir for r in find_runs(store, "baseline")] == [older]
     assert find_runs(store, "train") == []
+    train = store.new_run_dir("train", "six_agents")
+    write_train_meta(train, {**run_header("train", "qmix", profile.name, profile.agents, 0, 0, {}), "config": {}})
+    (store.new_run_dir("train", "garbage") / "run.json").write_text("{")
+    assert [r.dir for r in find_train_runs(store)] == [train] and [r.dir for r in find_runs(store)] == [older, newer]
     with pytest.raises(StoreError):
         find_runs(store, "../etc")
 
 
-def test_load_run_names_what_is_missing(tmp_path):
+def test_load_run_names_what_is_missing(flown, tmp_path):
     with pytest.raises(StoreError, match="no run.json"):
         load_run(tmp_path)
-    (tmp_path / "run.json").write_text("{}")
-    with pytest.raises(StoreError, match="episodes.json"):
+    (tmp_path / "run.json").write_text('{"kind": "baseline"}')
+    with pytest.raises(StoreError, match="missing episodes.json"):
         load_run(tmp_path)
     (tmp_path / "episodes.json").write_text("[not json")
-    with pytest.raises(StoreError, match="corrupt"):
+    with pytest.raises(StoreError, match=f"{tmp_path / 'episodes.json'}: corrupt or not written by rlhab"):
         load_run(tmp_path)
+    (tmp_path / "episodes.json").write_text("[]")
+    with pytest.raises(StoreError, match="no profile.yaml"):
+        load_run(tmp_path)
+
+
+def test_every_kind_writes_schema_1_and_old_folders_without_it_still_read(flown, tmp_path):
+    profile, traj, rows = flown
+    run_dir = write_run(tmp_path / "run", "baseline", "baseline", profile, traj, rows)
+    meta = json.loads((run_dir / "run.json").read_text())
+    assert SCHEMA == 1 and meta["schema"] == 1
+    del meta["schema"]  # as rlhab 0.1.0 wrote it
+    (run_dir / "run.json").write_text(json.dumps(meta))
+    assert load_run(run_dir).kind == "baseline"
+
+
+@pytest.mark.parametrize(
+    "text, why",
+    [
+        ("not json {", "JSONDecodeError"),
+        ("[1, 2]", "not a JSON object"),
+        ('{"kind": "baseline", "schema": "one"}', "schema 'one'"),
+        ('{"kind": "sweep"}', "kind 'sweep'"),
+        (b"\xff\xfe", "UnicodeDecodeError"),
+    ],
+)
+def test_garbage_run_json_is_one_error_naming_the_file(tmp_path, text, why):
+    path = tmp_path / "run.json"
+    path.write_bytes(text if isinstance(text, bytes) else text.encode())
+    with pytest.raises(StoreError, match=rf"^{path}: corrupt or not written by rlhab \(.*{why}"):
+        read_meta(tmp_path)
+
+
+def test_a_newer_schema_is_refused_with_the_versions(tmp_path):
+    (tmp_path / "run.json").write_text('{"kind": "train", "schema": 2}')
+    with pytest.raises(StoreError, match="schema 2 is newer than this rlhab .* reads \\(1\\); upgrade rlhab"):
+        read_meta(tmp_path)
+
+
+def test_load_any_tells_training_from_episode_runs(flown, tmp_path):
+    profile, traj, rows = flown
+    base = write_run(tmp_path / "base", "baseline", "baseline", profile, traj, rows)
+    train = tmp_path / "train"
+    create_train_folder(train, profile)
+    write_train_meta(train, {**run_header("train", "qmix", profile.name, profile.agents, 0, 0, {}), "config": {}})
+    assert isinstance(load_any(base), Run) and isinstance(load_any(train), TrainRun)
+    with pytest.raises(StoreError, match="a train run, not one with episodes"):
+        load_run(train)
+    with pytest.raises(StoreError, match="says kind 'baseline', not a training run"):
+        load_train_run(base)
+    with pytest.raises(StoreError, match="already holds a run"):
+        create_train_folder(train, profile)
+    assert open_train_folder(train)[1] == profile
+    with pytest.raises(StoreError, match="not a training run folder"):
+        open_train_folder(tmp_path / "nothing")
+    with pytest.raises(StoreError, match="no best checkpoint \\(has: none\\)"):
+        existing_checkpoint(train, "best")
+
+
+def test_a_training_run_json_without_config_cannot_be_resumed(flown, tmp_path):
+    profile = flown[0]
+    create_train_folder(tmp_path, profile)
+    write_train_meta(tmp_path, run_header("train", "qmix", profile.name, profile.agents, 0, 0, {}))
+    with pytest.raises(StoreError, match="run.json: corrupt or not written by rlhab \\(a training run's has a config\\)"):
+        open_train_folder(tmp_path)
+
+
+def test_metrics_log_merges_a_step_keeps_rows_to_the_resume_step_and_reads_back(tmp_path):
+    log = MetricsLog(tmp_path, None)
+    log.add(10, {"episodes": 1, "charts/epsilon": 0.5, "losses/td_loss": None})
+    log.add(10, {"eval/group_twr": 0.25})  # the evaluation lands on the same row
+    log.add(20, {"episodes": 2, "charts/epsilon": 0.25})
+    lines = (tmp_path / "metrics.csv").read_text().splitlines()
+    assert lines[0].split(",") == METRICS_COLUMNS
+    assert lines[1] == "10,1,,,,,0.5,,,,0.25," and lines[2] == "20,2,,,,,0.25,,,,,"
+    cols = read_train_metrics(tmp_path / "metrics.csv")
+    assert cols["env_steps"].tolist() == [10.0, 20.0] and np.isnan(cols["eval/group_twr"][1])
+    MetricsLog(tmp_path, 15)  # a resumed session drops the rows past its checkpoint
+    assert (tmp_path / "metrics.csv").read_text().splitlines() == lines[:2]
 
 
 def test_write_run_refuses_a_file_as_folder(flown, tmp_path):

@@ -8,6 +8,7 @@ from typing import Optional
 import typer
 
 from rlhab.cli.common import check_gif, console, err_console, guarded, print_summary, progress_columns, write_animation
+from rlhab.runs import read_profile
 
 
 def register(app: typer.Typer) -> None:
@@ -47,6 +48,4 @@ def register(app: typer.Typer) -> None:
 
 
 def _steps(run: Path) -> int:
-    from rlhab.marl.policy import run_profile
-
-    return run_profile(run).episode.steps
+    return read_profile(run).episode.steps

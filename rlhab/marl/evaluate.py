@@ -16,14 +16,12 @@ from typing import Callable
 import numpy as np
 
 from rlhab.errors import RlhabError
-from rlhab.marl.policy import QMIXPolicy, load_checkpoint, run_profile
+from rlhab.marl.policy import QMIXPolicy, load_checkpoint
 from rlhab.metrics import DEFAULT_GRID_KM, episode_metrics, summarize
 from rlhab.rollout import rollout
-from rlhab.runs import partial_dir, write_run
+from rlhab.runs import CHECKPOINTS, existing_checkpoint, partial_dir, read_profile, write_run
 from rlhab.store import Store, sha256_file
 from rlhab.winds import load_winds
-
-CHECKPOINTS = ("best", "last")
 
 
 class QMIXController:
@@ -81,11 +79,8 @@ def evaluate_run(
         raise RlhabError(f"--batch-size {batch_size}: must be at least 1")
     if not train_dir.is_dir():
         raise RlhabError(f"--run {train_dir}: no such folder")
-    ck_path = train_dir / "checkpoints" / f"{checkpoint}.pt"
-    if not ck_path.is_file():
-        have = sorted(p.stem for p in (train_dir / "checkpoints").glob("*.pt"))
-        raise RlhabError(f"--run {train_dir}: no {checkpoint} checkpoint (has: {', '.join(have) or 'none'})")
-    profile = run_profile(train_dir)
+    ck_path = existing_checkpoint(train_dir, checkpoint)
+    profile = read_profile(train_dir)
     if device == "cuda":
         import torch
 

@@ -10,11 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import yaml
 
 from rlhab.errors import RlhabError
 from rlhab.marl.networks import AgentNet
-from rlhab.profile import Profile, profile_from_dict
 from rlhab.store import atomic_path
 
 CHECKPOINT_FORMAT = "rlhab-qmix"
@@ -83,14 +81,3 @@ def load_checkpoint(path: Path) -> dict:
 def load_policy(path: Path, device: str = "cpu") -> QMIXPolicy:
     return QMIXPolicy.from_checkpoint(load_checkpoint(path), device)
 
-
-def run_profile(run_dir: Path) -> Profile:
-    """The resolved profile a run folder was made with, under its original name."""
-    path = Path(run_dir) / "profile.yaml"
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise RlhabError(f"run {run_dir}: no profile.yaml (not a training run folder)") from None
-    except (yaml.YAMLError, UnicodeDecodeError):
-        raise RlhabError(f"run {run_dir}: profile.yaml is corrupt") from None
-    return profile_from_dict(data, str(path))

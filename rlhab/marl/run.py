@@ -1,22 +1,14 @@
-"""Training runs on rlhab's own task: the run folder, learning curves, checkpoints, resumption.
+"""`rlhab train` as a library call: QMIX on rlhab's own task into a training run folder.
 
-    <run>/profile.yaml              the resolved profile
-    <run>/run.json                  kind "train": config, sizes, counters, status
-    <run>/metrics.csv               one row per log interval (METRICS_COLUMNS; empty = not logged)
-    <run>/tb/                       the same curves as TensorBoard event files
-    <run>/checkpoints/last.pt       everything needed to continue exactly, replay included
-    <run>/checkpoints/best.pt       the networks at the best held-out evaluation (no replay)
-
-Every file is replaced atomically. A run killed at any moment (kill -9 included) continues from
-last.pt with `resume`: metric rows and TensorBoard events past that checkpoint are dropped, and
-training repeats from there exactly as it would have gone (same episodes, draws and updates).
+The folder's files (run.json, metrics.csv, checkpoint paths, profile.yaml) are `rlhab.runs.train`'s;
+this module drives the training and writes the checkpoints' contents and the TensorBoard events.
+A run killed at any moment (kill -9 included) continues from last.pt with `resume`: metric rows and
+TensorBoard events past that checkpoint are dropped, and training repeats from there exactly as
+it would have gone (same episodes, draws and updates).
 """
 
 from __future__ import annotations
 
-import csv
-import io
-import json
 import math
 from pathlib import Path
 from typing import Callable
@@ -24,21 +16,17 @@ from typing import Callable
 import numpy as np
 import torch
 
-from rlhab.errors import RlhabError
-from rlhab.marl.policy import QMIXPolicy, load_checkpoint, run_profile, save_checkpoint
+from rlhab.errors import RlhabError, StoreError
+from rlhab.marl.policy import QMIXPolicy, load_checkpoint, save_checkpoint
 from rlhab.marl.qmix import Callbacks, QMIXConfig, Trainer, train
 from rlhab.marl.vec import EVAL_SEED_OFFSET, TRAIN_SEED_OFFSET, CoverageVecEnv
 from rlhab.profile import Profile, load_profile
+from rlhab.runs import (
+    TRAIN_KIND, MetricsLog, checkpoint_path, create_train_folder, open_train_folder, run_header, tb_dir, write_train_meta,
+)
 from rlhab.sim import Simulator
-from rlhab.store import Store, atomic_write_json, atomic_write_text, utc_now
+from rlhab.store import Store, utc_now
 from rlhab.winds import load_winds
-
-METRICS_COLUMNS = [
-    "env_steps", "episodes", "wall_s",
-    "charts/episode_reward", "charts/group_twr", "charts/separation_ratio", "charts/epsilon",
-    "losses/td_loss", "losses/q_mean",
-    "eval/episode_reward", "eval/group_twr", "eval/separation_ratio",
-]  # fmt: skip
 
 
 def evaluate_greedy(sim, act: Callable[[np.ndarray], np.ndarray], seed: int, episodes: int, decision_steps: int = 1) -> dict:
@@ -51,39 +39,20 @@ def evaluate_greedy(sim, act: Callable[[np.ndarray], np.ndarray], seed: int, epi
 
 
 class _Curves:
-    """metrics.csv (rewritten atomically at every row) and TensorBoard events."""
+    """metrics.csv (`rlhab.runs.MetricsLog`) and the same curves as TensorBoard events."""
 
     def __init__(self, run_dir: Path, resume_step: int | None):
-        self.path = run_dir / "metrics.csv"
-        self.rows: list[dict] = []
-        if resume_step is not None and self.path.is_file():
-            with open(self.path, newline="", encoding="utf-8") as fh:
-                self.rows = [r for r in csv.DictReader(fh) if r.get("env_steps") and int(r["env_steps"]) <= resume_step]
-        self._write()
+        self.log = MetricsLog(run_dir, resume_step)
         from torch.utils.tensorboard import SummaryWriter
 
         # purge_step hides events a killed session logged after the checkpoint we resume from
-        self.tb = SummaryWriter(str(run_dir / "tb"), purge_step=None if resume_step is None else resume_step + 1)
+        self.tb = SummaryWriter(str(tb_dir(run_dir)), purge_step=None if resume_step is None else resume_step + 1)
 
     def add(self, env_steps: int, values: dict) -> None:
-        row = {"env_steps": env_steps}
-        row.update({k: v for k, v in values.items() if v is not None})
-        if self.rows and int(self.rows[-1]["env_steps"]) == env_steps:
-            self.rows[-1].update({k: v for k, v in row.items()})  # eval lands on the same row
-        else:
-            self.rows.append(row)
+        self.log.add(env_steps, values)
         for k, v in values.items():
             if v is not None and "/" in k:
                 self.tb.add_scalar(k, float(v), env_steps)
-        self._write()
-
-    def _write(self) -> None:
-        buf = io.StringIO()
-        w = csv.DictWriter(buf, fieldnames=METRICS_COLUMNS, extrasaction="ignore", lineterminator="\n")
-        w.writeheader()
-        for r in self.rows:
-            w.writerow({k: ("" if r.get(k) is None else r[k]) for k in METRICS_COLUMNS})
-        atomic_write_text(self.path, buf.getvalue())
 
     def close(self) -> None:
         self.tb.flush()
@@ -114,26 +83,25 @@ def train_run(
     ckpt = None
     if resume is not None:
         run_dir = Path(resume)
-        if not (run_dir / "profile.yaml").is_file() or not (run_dir / "run.json").is_file():
-            raise RlhabError(f"--resume {run_dir}: not a training run folder (needs profile.yaml and run.json)")
-        meta_prev = json.loads((run_dir / "run.json").read_text(encoding="utf-8"))
-        if meta_prev.get("kind") != "train":
-            raise RlhabError(f"--resume {run_dir}: run.json says kind {meta_prev.get('kind')!r}, not 'train'")
-        profile = run_profile(run_dir)
-        if (run_dir / "checkpoints" / "last.pt").is_file():
-            ckpt = load_checkpoint(run_dir / "checkpoints" / "last.pt")
+        try:
+            prev, profile = open_train_folder(run_dir)
+        except StoreError as err:
+            raise StoreError(f"resume {err}") from None
+        meta_prev = prev.meta
+        if checkpoint_path(run_dir, "last").is_file():
+            ckpt = load_checkpoint(checkpoint_path(run_dir, "last"))
         prev_cfg = QMIXConfig.from_dict(ckpt["config"] if ckpt else meta_prev["config"])
         if seed is not None and seed != prev_cfg.seed:
-            raise RlhabError(f"--seed {seed}: this run was started with seed {prev_cfg.seed}; leave --seed out to resume")
+            raise RlhabError(f"seed {seed}: this run was started with seed {prev_cfg.seed}; leave seed out to resume")
         cfg = QMIXConfig.from_dict({**prev_cfg.to_dict(), "device": device, "total_steps": steps or prev_cfg.total_steps})
     else:
         profile = load_profile(profile)
         cfg = QMIXConfig.from_profile(profile, seed=seed, device=device, total_steps=steps)
         run_dir = Path(out) if out is not None else store.new_run_dir("train", Path(profile.name).stem)
-        if (run_dir / "run.json").exists():
-            raise RlhabError(f"--out {run_dir}: already holds a run (use --resume {run_dir} to continue it)")
-        run_dir.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(run_dir / "profile.yaml", profile.to_yaml())
+        try:
+            create_train_folder(run_dir, profile)
+        except StoreError as err:
+            raise StoreError(f"out {err}") from None
     cfg = cfg.validate()
 
     winds = winds if winds is not None else load_winds(profile, store)
@@ -142,16 +110,10 @@ def train_run(
     trainer = Trainer(cfg, venv)
     if ckpt is not None:
         trainer.load_state_dict(ckpt)
+    winds_sources = {"forecast": winds.forecast.source, "truth": winds.truth.source}
     meta = {
-        "kind": "train",
-        "controller": "qmix",
-        "profile": meta_prev.get("profile", profile.name),
-        "agents": profile.agents,
-        "seed": cfg.seed,
-        "episodes": trainer.episodes,
-        "rlhab_version": __import__("rlhab").__version__,
-        "winds": {"forecast": winds.forecast.source, "truth": winds.truth.source},
-        "created": meta_prev.get("created", utc_now()),
+        **run_header(TRAIN_KIND, "qmix", meta_prev.get("profile", profile.name), profile.agents, cfg.seed, trainer.episodes,
+                     winds_sources, meta_prev.get("created")),
         "config": cfg.to_dict(),
         "updates_per_env_step": cfg.updates_per_env_step,
         "bytes_per_transition": trainer.replay.bytes_per_transition(),
@@ -165,7 +127,7 @@ def train_run(
         meta.update(status=status, env_steps=tr.env_steps, episodes=tr.episodes, updates=tr.learner.updates,
                     wall_s=round(tr.wall_s, 1), best_eval_episode_reward=None if math.isinf(tr.best_score) else tr.best_score,
                     updated=utc_now())  # fmt: skip
-        atomic_write_json(run_dir / "run.json", meta)
+        write_train_meta(run_dir, meta)
 
     write_meta(trainer, "running")
     curves = _Curves(run_dir, trainer.env_steps if resume is not None else None)
@@ -184,10 +146,9 @@ def train_run(
         return res["episode_reward"]
 
     def on_checkpoint(tr: Trainer, is_best: bool) -> None:
-        ck_dir = run_dir / "checkpoints"
         if is_best:
-            save_checkpoint(ck_dir / "best.pt", tr.state_dict(with_replay=False))
-        save_checkpoint(ck_dir / "last.pt", tr.state_dict(with_replay=True))
+            save_checkpoint(checkpoint_path(run_dir, "best"), tr.state_dict(with_replay=False))
+        save_checkpoint(checkpoint_path(run_dir, "last"), tr.state_dict(with_replay=True))
         write_meta(tr, "interrupted" if tr.interrupted else "running")
 
     def on_progress(tr: Trainer, recent: dict) -> None:

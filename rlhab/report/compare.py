@@ -13,7 +13,6 @@ report.html present means the report is complete.
 
 from __future__ import annotations
 
-import csv
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -30,7 +29,7 @@ from rlhab.report.select import Selection, Team, select_runs
 from rlhab.report.tables import (
     PAIRED_COLUMNS, SUMMARY_COLUMNS, DisplayTable, display_tables, episode_rows, paired_rows, summary_rows,
 )
-from rlhab.runs import Run, csv_text
+from rlhab.runs import csv_text
 from rlhab.store import Store, atomic_write_bytes, atomic_write_json, atomic_write_text, new_stamped_dir, utc_now
 
 SCATTERS = (  # (file stem, y metric, title)
@@ -60,25 +59,6 @@ def default_report_dir(store: Store, reference: str) -> Path:
     return new_stamped_dir(store.root / "reports", f"compare-{reference}")
 
 
-def read_training_metrics(path: Path) -> dict[str, np.ndarray]:
-    """metrics.csv of a training run as float columns (empty cells -> NaN), or raise RlhabError."""
-    try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            rows = list(csv.DictReader(fh))
-    except OSError as err:
-        raise RlhabError(f"training metrics {path}: cannot be read ({err.strerror})") from None
-    if not rows or "env_steps" not in rows[0]:
-        raise RlhabError(f"training metrics {path}: no rows with an env_steps column")
-
-    def num(v: str | None) -> float:
-        try:
-            return float(v) if v not in (None, "") else float("nan")
-        except ValueError:
-            return float("nan")
-
-    return {k: np.array([num(r.get(k)) for r in rows]) for k in rows[0]}
-
-
 def pick_episodes(team: Team, reference: str, k: int) -> list[tuple[int, int]]:
     """k compared episodes spread evenly over the reference's group TWR (worst to best)."""
     ctrl = reference if reference in team.rows else team.controllers[0]
@@ -88,30 +68,13 @@ def pick_episodes(team: Team, reference: str, k: int) -> list[tuple[int, int]]:
     return [team.keys[i] for i in order[ranks]]
 
 
-def _tracks(run: Run, keys: list[tuple[int, int]], names: tuple[str, ...]) -> dict[int, dict[str, np.ndarray]]:
-    """The chosen episodes' variables from a run's trajectories.nc, read without loading the rest."""
-    import xarray as xr
-
-    path = run.dir / "trajectories.nc"
-    if not path.is_file():
-        raise RlhabError(f"run {run.dir}: no trajectories.nc")
-    episodes = [e for _, e in keys]
-    with xr.open_dataset(path) as ds:
-        have = set(ds["episode"].values.tolist())
-        lost = [e for e in episodes if e not in have]
-        if lost:
-            raise RlhabError(f"run {run.dir}: trajectories.nc lacks episodes {lost}")
-        sub = ds[[n for n in names if n in ds]].sel(episode=episodes).load()
-    return {e: {n: sub[n].sel(episode=e).values for n in names if n in sub} for e in episodes}
-
-
 def _trajectory_figure(team: Team, reference: str, k: int, grid_km: float) -> F.RenderedFigure:
     p = team.profile
     R, sensor, T = p.region.coverage_radius_km, p.region.sensor_radius_km, p.episode.steps
     keys = pick_episodes(team, reference, k)
     rows = []
     for controller, run in team.runs.items():
-        tracks = _tracks(run, keys, ("x_km", "y_km"))
+        tracks = run.tracks([e for _, e in keys], ("x_km", "y_km"))
         by_key = dict(zip(team.keys, team.rows[controller]))
         views = []
         for key in keys:
@@ -134,7 +97,7 @@ def _partitions_figure(team: Team, reference: str, k: int) -> F.RenderedFigure:
     p = team.profile
     T = p.episode.steps
     key = pick_episodes(team, reference, k)[-1]  # the best of the episodes shown beside QMIX
-    tr = _tracks(team.runs[reference], [key], ("x_km", "y_km", "waypoint_x_km", "waypoint_y_km"))[key[1]]
+    tr = team.runs[reference].tracks([key[1]], ("x_km", "y_km", "waypoint_x_km", "waypoint_y_km"))[key[1]]
     if "waypoint_x_km" not in tr:
         raise RlhabError(f"run {team.runs[reference].dir}: trajectories.nc has no waypoints (waypoint_x_km, waypoint_y_km)")
     steps = sorted({int(s) for s in np.round(np.linspace(0, T - 1, SNAPSHOTS))})
@@ -163,7 +126,7 @@ def build_figures(selection: Selection, shown_episodes: int, grid_km: float, pro
     for team in teams:
         for c, train in team.train_runs.items():
             try:
-                curves.append(F.Curve(f"{team.label}, {controller_name(c)}", read_training_metrics(train.dir / "metrics.csv")))
+                curves.append(F.Curve(f"{team.label}, {controller_name(c)}", train.metrics()))
             except RlhabError as err:
                 skipped.append(f"learning curve of {team.label}: {err}")
     if curves:

@@ -13,7 +13,6 @@ controller that is missing altogether is named with the command that would produ
 
 from __future__ import annotations
 
-import json
 import shlex
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,46 +22,11 @@ import yaml
 
 from rlhab.errors import RlhabError, StoreError
 from rlhab.profile import Profile, load_profile
-from rlhab.runs import Run, RunMeta, find_runs, load_run
-from rlhab.store import Store, validate_name
+from rlhab.runs import Run, TrainRun, find_runs, find_train_runs, load_any, load_train_run, resolve_run_dir
+from rlhab.store import Store
 
 ENV_SECTIONS = ("agents", "region", "episode", "winds", "dynamics", "reward")  # what shapes an episode
 COMPARED_KINDS = ("baseline", "evaluate")
-TRAIN_KIND = "train"
-
-
-@dataclass(frozen=True)
-class TrainRun(RunMeta):
-    """A training run folder: run.json and metrics.csv (it has no episodes, so it is not a `Run`)."""
-
-    dir: Path
-    meta: dict
-
-
-def read_meta(run_dir: Path) -> dict:
-    try:
-        meta = json.loads((Path(run_dir) / "run.json").read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise StoreError(f"run {run_dir}: no run.json (not a run folder, or the run did not finish)") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise StoreError(f"run {run_dir}: run.json cannot be read ({type(err).__name__})") from None
-    if not isinstance(meta, dict):
-        raise StoreError(f"run {run_dir}: run.json is not an object")
-    return meta
-
-
-def find_train_runs(store: Store) -> list[TrainRun]:
-    """Training runs under the store's runs/train/, oldest first (unreadable folders skipped)."""
-    out = []
-    for path in store.list_runs(TRAIN_KIND):
-        try:
-            meta = read_meta(path)
-        except StoreError:
-            continue
-        if meta.get("kind") == TRAIN_KIND:
-            out.append(TrainRun(path, meta))
-    out.sort(key=lambda r: (str(r.meta.get("created", "")), r.dir.name))
-    return out
 
 
 @dataclass(frozen=True)
@@ -113,30 +77,6 @@ def env_settings(profile: Profile) -> dict[str, Any]:
 def profile_differences(a: Profile, b: Profile) -> list[tuple[str, Any, Any]]:
     fa, fb = env_settings(a), env_settings(b)
     return [(k, fa.get(k), fb.get(k)) for k in sorted(set(fa) | set(fb)) if fa.get(k) != fb.get(k)]
-
-
-def resolve_run_dir(store: Store, spec: str) -> Path:
-    """A run folder from a path, or from a run name (``<name>`` or ``<kind>/<name>``) under the store."""
-    path = Path(spec).expanduser()
-    if path.is_dir():
-        return path
-    parts = spec.strip("/").split("/")
-    if len(parts) in (1, 2):
-        try:
-            names = [validate_name(p, "run name") for p in parts]
-        except StoreError:
-            names = []
-        if len(names) == 2:
-            cand = store.runs_dir / names[0] / names[1]
-            if cand.is_dir():
-                return cand
-        elif len(names) == 1:
-            hits = [d / names[0] for d in sorted(store.runs_dir.glob("*")) if (d / names[0]).is_dir()]
-            if len(hits) == 1:
-                return hits[0]
-            if len(hits) > 1:
-                raise StoreError(f"--runs {spec}: several runs of that name ({', '.join(str(h) for h in hits)}); give <kind>/{spec}")
-    raise StoreError(f"--runs {spec}: no such run folder (give a path, or a run name under {store.runs_dir})")
 
 
 def _episode_span(rows: list[dict]) -> str:
@@ -240,9 +180,7 @@ def _train_run_for(ev: Run, trains: list[TrainRun]) -> TrainRun | None:
             if t.dir.resolve() == path.resolve():
                 return t
         try:
-            meta = read_meta(path)
-            if meta.get("kind") == TRAIN_KIND:
-                return TrainRun(path, meta)
+            return load_train_run(path)
         except StoreError:
             pass
     return _latest_train(trains, ev, ev.controller)
@@ -259,12 +197,8 @@ def select_runs(store: Store, run_specs: list[str] | None = None, reference: str
     if run_specs:
         runs, trains = [], []
         for spec in run_specs:
-            path = resolve_run_dir(store, spec)
-            meta = read_meta(path)
-            if meta.get("kind") == TRAIN_KIND:
-                trains.append(TrainRun(path, meta))
-            else:
-                runs.append(load_run(path))
+            run = load_any(resolve_run_dir(store, spec))
+            (trains if isinstance(run, TrainRun) else runs).append(run)
         seen: dict[tuple, Run] = {}
         for run in runs:
             k = (run.kind, run.controller, *_team_key(run))

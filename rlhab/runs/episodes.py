@@ -1,4 +1,4 @@
-"""Run folders: what `rlhab baseline` and `rlhab evaluate` write, and how the report finds them.
+"""Episode run folders (baseline, evaluate): the episode tables and trajectories, written and read.
 
     <run>/trajectories.nc   dims (episode, step, agent): x_km y_km lat lon altitude_km action inside
                             outside_data, reward [episode, step], start_time_s [episode], and the
@@ -6,9 +6,9 @@
     <run>/episodes.csv      one row per episode: episode, seed, start_time, METRIC_COLUMNS, twr_balloon_<i>
     <run>/episodes.json     the same rows as a JSON list
     <run>/profile.yaml      the resolved profile
-    <run>/run.json          kind, controller, profile, agents, seed, episodes, rlhab_version, winds,
-                            created, plus kind-specific fields; written last: a folder without it
-                            is unfinished (its `.partial/` checkpoints let the work resume)
+    <run>/run.json          the header of `runs.meta` plus grid_km, wall_s and the kind's fields;
+                            written last: a folder without it is unfinished (its `.partial/`
+                            rollout checkpoints let the work resume)
 
 Every file is written to a temporary name and renamed. Apart from `created` (and timings a
 caller adds to the metadata), the same episodes give byte-identical files.
@@ -16,22 +16,21 @@ caller adds to the metadata), the same episodes give byte-identical files.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from rlhab import __version__
-from rlhab.errors import RlhabError, StoreError
+from rlhab.errors import StoreError
 from rlhab.metrics import METRIC_COLUMNS
-from rlhab.profile import Profile, profile_from_dict
+from rlhab.profile import Profile
 from rlhab.rollout import Trajectories
-from rlhab.store import Store, atomic_path, atomic_write_json, atomic_write_text, utc_now, validate_name
+from rlhab.runs.csvtext import csv_text
+from rlhab.runs.meta import META_FILE, PROFILE_FILE, RunMeta, read_meta, read_profile, read_text_file, run_header, write_meta
+from rlhab.store import atomic_path, atomic_write_json, atomic_write_text
 
 PARTIAL_DIR = ".partial"  # rollout checkpoints of an unfinished run
 _PER_AGENT = ("x_km", "y_km", "lat", "lon", "altitude_km", "action", "inside", "outside_data")
@@ -102,67 +101,34 @@ def trajectories_from_dataset(ds) -> Trajectories:
     return Trajectories.from_arrays(int(ds.attrs["seed"]), arrays)
 
 
-def csv_text(rows: list[dict], columns: list[str] | None = None) -> str:
-    """CSV with floats written exactly (repr), columns in the given order then any others."""
-    cols = list(columns or [])
-    for row in rows:
-        cols.extend(k for k in row if k not in cols)
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
-    writer.writeheader()
-    for row in rows:
-        writer.writerow({k: repr(v) if isinstance(v, float) else v for k, v in row.items()})
-    return buf.getvalue()
+EPISODES_CSV, EPISODES_JSON, TRAJECTORIES_NC = "episodes.csv", "episodes.json", "trajectories.nc"
+EPISODE_KINDS = ("baseline", "evaluate")  # the kinds whose folders hold episodes
 
 
 def write_run(run_dir: Path, kind: str, controller: str, profile: Profile, traj: Trajectories, rows: list[dict], meta: dict | None = None) -> Path:
     """Write a whole run folder (run.json last, then drop the checkpoints); returns the folder."""
     run_dir = Path(run_dir)
     if run_dir.exists() and not run_dir.is_dir():
-        raise StoreError(f"run folder {run_dir}: exists and is not a folder")
+        raise StoreError(f"{run_dir}: exists and is not a folder")
     run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "run.json").unlink(missing_ok=True)  # until rewritten, the folder is unfinished
+    (run_dir / META_FILE).unlink(missing_ok=True)  # until rewritten, the folder is unfinished
     ds = trajectories_dataset(traj, profile, {"kind": kind, "controller": controller})
     encoding = {name: {"zlib": True, "complevel": 4, "shuffle": True} for name in ds.data_vars}
-    with atomic_path(run_dir / "trajectories.nc", suffix=".nc") as tmp:
+    with atomic_path(run_dir / TRAJECTORIES_NC, suffix=".nc") as tmp:
         ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
-    atomic_write_text(run_dir / "episodes.csv", csv_text(rows, ["episode", "seed", "start_time", *METRIC_COLUMNS]))
-    atomic_write_json(run_dir / "episodes.json", rows)
-    atomic_write_text(run_dir / "profile.yaml", profile.to_yaml())
-    info = {
-        "kind": kind,
-        "controller": controller,
-        "profile": profile.name,
-        "agents": int(profile.agents),
-        "seed": int(traj.seed),
-        "episodes": int(traj.n_episodes),
-        "rlhab_version": __version__,
-        "winds": {"forecast": profile.winds.forecast, "truth": profile.winds.truth},
-        "created": utc_now(),
-        **(meta or {}),
-    }
-    atomic_write_json(run_dir / "run.json", info)
+    atomic_write_text(run_dir / EPISODES_CSV, csv_text(rows, ["episode", "seed", "start_time", *METRIC_COLUMNS]))
+    atomic_write_json(run_dir / EPISODES_JSON, rows)
+    atomic_write_text(run_dir / PROFILE_FILE, profile.to_yaml())
+    winds = {"forecast": profile.winds.forecast, "truth": profile.winds.truth}
+    header = run_header(kind, controller, profile.name, profile.agents, traj.seed, traj.n_episodes, winds)
+    write_meta(run_dir, {**header, **(meta or {})})
     shutil.rmtree(partial_dir(run_dir), ignore_errors=True)
     return run_dir
 
 
-class RunMeta:
-    """What every run folder's run.json says about it (mixed into `Run` and training runs)."""
-
-    meta: dict
-
-    @property
-    def kind(self) -> str:
-        return self.meta.get("kind", "")
-
-    @property
-    def controller(self) -> str:
-        return self.meta.get("controller", "")
-
-
 @dataclass(frozen=True)
 class Run(RunMeta):
-    """A finished run folder: its metadata, profile and per-episode rows."""
+    """A finished episode run folder: its metadata, profile and per-episode rows."""
 
     dir: Path
     meta: dict
@@ -173,42 +139,36 @@ class Run(RunMeta):
         """The trajectories as an xarray Dataset, read into memory (the file is closed again)."""
         import xarray as xr
 
-        path = self.dir / "trajectories.nc"
+        path = self.dir / TRAJECTORIES_NC
         if not path.is_file():
-            raise StoreError(f"run {self.dir}: no trajectories.nc")
+            raise StoreError(f"{self.dir}: no trajectories.nc")
         with xr.open_dataset(path) as ds:
             return ds.load()
 
+    def tracks(self, episodes: list[int], names: tuple[str, ...]) -> dict[int, dict[str, np.ndarray]]:
+        """Some variables of some episodes from trajectories.nc (those it has), read without loading the rest."""
+        import xarray as xr
+
+        path = self.dir / TRAJECTORIES_NC
+        if not path.is_file():
+            raise StoreError(f"{self.dir}: no trajectories.nc")
+        with xr.open_dataset(path) as ds:
+            have = set(ds["episode"].values.tolist())
+            lost = [e for e in episodes if e not in have]
+            if lost:
+                raise StoreError(f"{path}: lacks episodes {lost}")
+            sub = ds[[n for n in names if n in ds]].sel(episode=list(episodes)).load()
+        return {e: {n: sub[n].sel(episode=e).values for n in names if n in sub} for e in episodes}
+
 
 def load_run(run_dir: Path) -> Run:
-    """Read a finished run folder, or raise StoreError naming what is missing."""
+    """Read a finished episode run folder, or raise StoreError naming the file that is missing or corrupt."""
     run_dir = Path(run_dir)
-    meta_path = run_dir / "run.json"
-    if not meta_path.is_file():
-        raise StoreError(f"run {run_dir}: no run.json (not a run folder, or the run did not finish)")
-    try:
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
-        rows = json.loads((run_dir / "episodes.json").read_text(encoding="utf-8"))
-        profile_data = yaml.safe_load((run_dir / "profile.yaml").read_text(encoding="utf-8"))
-    except FileNotFoundError as err:
-        raise StoreError(f"run {run_dir}: missing {Path(err.filename).name}") from None
-    except (json.JSONDecodeError, yaml.YAMLError, UnicodeDecodeError) as err:
-        raise StoreError(f"run {run_dir}: a file is corrupt ({type(err).__name__})") from None
-    if not isinstance(meta, dict) or not isinstance(rows, list):
-        raise StoreError(f"run {run_dir}: run.json or episodes.json has the wrong shape")
-    profile = profile_from_dict(profile_data, str(run_dir / "profile.yaml"))
-    return Run(dir=run_dir, meta=meta, profile=profile, rows=rows)
-
-
-def find_runs(store: Store, kind: str | None = None) -> list[Run]:
-    """Finished runs under the store's runs/ (of one kind, or all), oldest first, newest last."""
-    if kind is not None:
-        validate_name(kind, "run kind")
-    runs = []
-    for path in store.list_runs(kind):
-        try:
-            runs.append(load_run(path))
-        except RlhabError:
-            continue  # unfinished or damaged folders are not runs yet
-    runs.sort(key=lambda r: (str(r.meta.get("created", "")), r.dir.name))
-    return runs
+    meta = read_meta(run_dir)
+    if meta["kind"] not in EPISODE_KINDS:
+        raise StoreError(f"{run_dir}: a {meta['kind']} run, not one with episodes ({', '.join(EPISODE_KINDS)})")
+    path = run_dir / EPISODES_JSON
+    rows = read_text_file(path, json.loads, f"{run_dir}: missing episodes.json")
+    if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+        raise StoreError(f"{path}: corrupt or not written by rlhab (not a list of rows)")
+    return Run(dir=run_dir, meta=meta, profile=read_profile(run_dir), rows=rows)

@@ -1,0 +1,28 @@
+"""Run folders of every kind (baseline, evaluate, train): their files written, read, found, validated.
+
+    meta      run.json (schema version, validation) and profile.yaml, common to every kind
+    episodes  baseline/evaluate folders: episodes.csv/json, trajectories.nc, resumable partials
+    train     training folders: metrics.csv, checkpoint paths, run.json
+    find      runs in a store, and a run named on the command line
+    csvtext   CSV with exact floats (run folders and the report)
+"""
+
+from rlhab.runs.csvtext import csv_text
+from rlhab.runs.episodes import (
+    EPISODE_KINDS, PARTIAL_DIR, Run, load_run, partial_dir, trajectories_dataset, trajectories_from_dataset, write_run,
+)
+from rlhab.runs.find import find_runs, find_train_runs, load_any, resolve_run_dir
+from rlhab.runs.meta import KINDS, SCHEMA, RunMeta, read_meta, read_profile, run_header, write_meta
+from rlhab.runs.train import (
+    CHECKPOINTS, METRICS_COLUMNS, TRAIN_KIND, MetricsLog, TrainRun, checkpoint_path, create_train_folder,
+    existing_checkpoint, load_train_run, open_train_folder, read_train_metrics, tb_dir, write_train_meta,
+)
+
+__all__ = [
+    "CHECKPOINTS", "EPISODE_KINDS", "KINDS", "METRICS_COLUMNS", "PARTIAL_DIR", "SCHEMA", "TRAIN_KIND",
+    "MetricsLog", "Run", "RunMeta", "TrainRun", "checkpoint_path", "create_train_folder", "csv_text",
+    "existing_checkpoint", "find_runs", "find_train_runs", "load_any", "load_run", "load_train_run",
+    "open_train_folder", "partial_dir", "read_meta", "read_profile", "read_train_metrics", "resolve_run_dir",
+    "run_header", "tb_dir", "trajectories_dataset", "trajectories_from_dataset", "write_meta", "write_run",
+    "write_train_meta",
+]  # fmt: skip
