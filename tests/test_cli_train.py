@@ -92,7 +92,7 @@ def test_resume_refuses_a_new_profile_and_an_occupied_out(shared_winds, tmp_path
     r1 = CliRunner().invoke(app, ["train", "--resume", str(out), "--profile", "four_agents.yaml"])
     assert r1.exit_code == 2 and "leave out --profile" in r1.output
     r2 = CliRunner().invoke(app, ["train", *tiny_set_args(), "--out", str(out)])
-    assert r2.exit_code == 2 and f"out {out}: already holds a run" in " ".join(r2.output.split())
+    assert r2.exit_code == 2 and f"{out}: already holds a run" in " ".join(r2.output.split())
 
 
 def _spawn(home: Path, out: Path, *extra: str) -> subprocess.Popen:

@@ -141,3 +141,8 @@ def test_run_names_resolve_inside_the_store_only(pool, tmp_path):
     shutil.copytree(pool[1]["qmix"], store.runs_dir / "evaluate" / "my-run")
     with pytest.raises(StoreError, match="several runs of that name .* give <kind>/my-run"):
         resolve_run_dir(store, "my-run")
+    with pytest.raises(StoreError, match="^run_specs no-such-run: no such run folder"):
+        select_runs(store, ["no-such-run"])  # the library names its parameter
+    (base / "run.json").write_text("{")
+    with pytest.raises(StoreError, match=f"^run_specs {base / 'run.json'}: corrupt or not written by rlhab"):
+        select_runs(store, ["baseline/my-run"])

@@ -92,7 +92,7 @@ def train_run(
             ckpt = load_checkpoint(checkpoint_path(run_dir, "last"))
         prev_cfg = QMIXConfig.from_dict(ckpt["config"] if ckpt else meta_prev["config"])
         if seed is not None and seed != prev_cfg.seed:
-            raise RlhabError(f"seed {seed}: this run was started with seed {prev_cfg.seed}; leave seed out to resume")
+            raise RlhabError(f"seed {seed}: this run was started with seed {prev_cfg.seed}, which resuming keeps")
         cfg = QMIXConfig.from_dict({**prev_cfg.to_dict(), "device": device, "total_steps": steps or prev_cfg.total_steps})
     else:
         profile = load_profile(profile)
@@ -101,7 +101,7 @@ def train_run(
         try:
             create_train_folder(run_dir, profile)
         except StoreError as err:
-            raise StoreError(f"out {err}") from None
+            raise StoreError(f"out {err} (continue it with resume={run_dir})") from None
     cfg = cfg.validate()
 
     winds = winds if winds is not None else load_winds(profile, store)

@@ -197,7 +197,10 @@ def select_runs(store: Store, run_specs: list[str] | None = None, reference: str
     if run_specs:
         runs, trains = [], []
         for spec in run_specs:
-            run = load_any(resolve_run_dir(store, spec))
+            try:
+                run = load_any(resolve_run_dir(store, spec))
+            except StoreError as err:
+                raise StoreError(f"run_specs {err}") from None
             (trains if isinstance(run, TrainRun) else runs).append(run)
         seen: dict[tuple, Run] = {}
         for run in runs:

@@ -67,5 +67,5 @@ def resolve_run_dir(store: Store, spec: str) -> Path:
             if len(hits) == 1:
                 return hits[0]
             if len(hits) > 1:
-                raise StoreError(f"runs {spec}: several runs of that name ({', '.join(str(h) for h in hits)}); give <kind>/{spec}")
-    raise StoreError(f"runs {spec}: no such run folder (give a path, or a run name under {store.runs_dir})")
+                raise StoreError(f"{spec}: several runs of that name ({', '.join(str(h) for h in hits)}); give <kind>/{spec}")
+    raise StoreError(f"{spec}: no such run folder (give a path, or a run name under {store.runs_dir})")

@@ -81,7 +81,7 @@ def create_train_folder(run_dir: Path, profile: Profile) -> None:
     """Set up a new training run folder (profile.yaml); refuses one that already holds a run."""
     run_dir = Path(run_dir)
     if (run_dir / META_FILE).exists():
-        raise StoreError(f"{run_dir}: already holds a run (resume it to continue)")
+        raise StoreError(f"{run_dir}: already holds a run")
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / PROFILE_FILE, profile.to_yaml())
 
