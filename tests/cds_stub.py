@@ -45,7 +45,7 @@ SHORT = {"u_component_of_wind": "u", "v_component_of_wind": "v", "geopotential":
 
 def level_height_km(p_hpa) -> np.ndarray:
     """Heights of the stub's pressure levels: standard atmosphere + 250 m (a warm July column)."""
-    from rlhab.data.atmosphere import altitude_km
+    from rlhab.winds.atmosphere import altitude_km
 
     return altitude_km(np.asarray(p_hpa, dtype=np.float64) * 100.0) + 0.25
 
@@ -70,7 +70,7 @@ def era5_netcdf(req: dict, variables: list[str] | None = None) -> bytes:
     """The netCDF bytes the stub delivers for a request (optionally only some short names)."""
     import xarray as xr
 
-    from rlhab.data.atmosphere import G0_MPS2, temperature_k
+    from rlhab.winds.atmosphere import G0_MPS2, temperature_k
 
     n, w, s, e = (float(x) for x in req["area"])
     lat = np.round(np.arange(n, s - 1e-9, -0.25), 4)

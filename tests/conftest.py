@@ -12,7 +12,7 @@ import pytest
 
 @pytest.fixture(scope="session")
 def embedded_store_root(tmp_path_factory):
-    from rlhab.data.embedded import ensure_embedded
+    from rlhab.winds.build.embedded import ensure_embedded
     from rlhab.store import Store
 
     root = tmp_path_factory.mktemp("rlhab_home")

@@ -56,7 +56,7 @@ def direction_speed(u_mps, v_mps) -> tuple[np.ndarray, np.ndarray]:
 
 
 def std_pressure_pa(height_m) -> np.ndarray:
-    from rlhab.data.atmosphere import pressure_pa
+    from rlhab.winds.atmosphere import pressure_pa
 
     return np.rint(pressure_pa(np.asarray(height_m, dtype=np.float64) / 1000.0)).astype(int)
 
@@ -104,7 +104,7 @@ def july_winds(h_km: np.ndarray, day: int, hour: int, lat: float, lon: float) ->
 
 def write_month(folder: Path, year: int, month: int, stations_csv: Path | None = None, top_km: float = 28.0) -> list[Path]:
     """Every 00Z/12Z sounding of a month for every station of the bundled SW-US list (zipped)."""
-    from rlhab.data.igra2 import read_station_list
+    from rlhab.winds.build.igra2 import read_station_list
 
     stations = read_station_list(stations_csv or "igra2_sw_us_stations.csv")
     heights_m = np.arange(12000.0, top_km * 1000.0 + 1, 300.0)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from rlhab.data.atmosphere import G0_MPS2, R_AIR, altitude_km, pressure_pa, temperature_k
+from rlhab.winds.atmosphere import G0_MPS2, R_AIR, altitude_km, pressure_pa, temperature_k
 
 
 @pytest.mark.parametrize(

@@ -157,7 +157,7 @@ def test_the_library_never_imports_typer_or_rich():
     code = (
         "import sys\n"
         "import rlhab, rlhab.env, rlhab.sim, rlhab.observe, rlhab.reward, rlhab.winds, rlhab.profile\n"
-        "import rlhab.store, rlhab.geometry.frame, rlhab.render, rlhab.bench, rlhab.data.embedded, rlhab.data.perturb\n"
+        "import rlhab.store, rlhab.geometry.frame, rlhab.render, rlhab.bench, rlhab.winds.build.embedded, rlhab.winds.build.perturb\n"
         "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('typer', 'rich', 'click'))\n"
         "print(','.join(bad))\n"
     )

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from rlhab.data.embedded import CENTER_LAT, CENTER_LON, RECIPE_VERSION, build_forecast, build_truth, ensure_embedded
+from rlhab.winds.build.embedded import CENTER_LAT, CENTER_LON, RECIPE_VERSION, build_forecast, build_truth, ensure_embedded
 from rlhab.store import Store
 
 # a 1-degree sample of the domain +-8 deg around the centre

@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 from cds_stub import CdsStub, expected_uv, level_height_km
 from loopback_helpers import one_error_line
 from rlhab.cli.main import app
-from rlhab.data import era5
+from rlhab.winds import era5
 from rlhab.errors import RlhabError
 from rlhab.store import Store
 
@@ -90,7 +90,7 @@ def test_several_years_give_one_dataset_each():
 @pytest.mark.parametrize(
     "kwargs, says",
     [
-        ({"month": 13}, "--month 13"),
+        ({"month": 13}, "month 13: must be 1-12"),
         ({"levels_hpa": (100, 70, 50)}, "does not bracket the 15-25 km band"),
         ({"variables": ("u", "v")}, "must include u, v and z"),
         ({"variables": ("u", "v", "z", "q")}, "unknown q"),

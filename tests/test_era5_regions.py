@@ -6,9 +6,9 @@ import json
 
 import pytest
 
-from rlhab.data.era5 import plan_era5
-from rlhab.data.igra2 import read_station_list
-from rlhab.data.regions import RegionError, get_region, regions
+from rlhab.winds.era5 import plan_era5
+from rlhab.winds.build.igra2 import read_station_list
+from rlhab.winds.areas import RegionError, get_region, regions
 from rlhab.geometry.frame import KM_PER_DEG
 from rlhab.profile import load_profile
 

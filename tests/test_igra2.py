@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from igra2_helpers import ALBUQUERQUE, FLAGSTAFF, TUCSON, ArchiveStub, header_line, level_line, sounding, wind_levels, write_station
-from rlhab.data.igra2 import (
+from rlhab.winds.build.igra2 import (
     SondeCounts,
     SondeDataError,
     download_station_files,

@@ -10,10 +10,10 @@ from typer.testing import CliRunner
 from igra2_helpers import ALBUQUERQUE, FLAGSTAFF, TUCSON, ArchiveStub, sounding, wind_levels, write_station
 from loopback_helpers import one_error_line
 from rlhab.cli.main import app
-from rlhab.data.atmosphere import pressure_pa
-from rlhab.data.igra2 import SondeCounts, Sounding
-from rlhab.data.regions import DataRegion
-from rlhab.data.synthetic import SondeGridSpec, bin_sounding, grid_soundings
+from rlhab.winds.atmosphere import pressure_pa
+from rlhab.winds.build.igra2 import SondeCounts, Sounding
+from rlhab.winds.areas import DataRegion
+from rlhab.winds.build.gridding import SondeGridSpec, bin_sounding, grid_soundings
 from rlhab.store import Store
 
 runner = CliRunner()

@@ -11,7 +11,7 @@ import xarray as xr
 from rlhab.errors import StoreError, WindDataError
 from rlhab.profile import load_profile
 from rlhab.store import Store
-from rlhab.winds import WindField, load_wind_field, load_winds, observation_levels_km, truth_grid_km
+from rlhab.winds import WindField, field_from_dataset, load_wind_field, load_winds, observation_levels_km, truth_grid_km
 from wind_builders import CENTER_LAT, CENTER_LON, axis, hourly, tiny_overrides, write_era5_like
 
 # levels at exact heights 14, 16, ..., 26 km in every column, so the field's altitude grid holds
@@ -41,7 +41,7 @@ def random_field(tmp_path_factory):
         levels_hpa=EXACT_P_HPA, height_km=_exact_heights,
     )
     with xr.open_dataset(path) as ds:
-        field = WindField.from_dataset(ds.load(), GRID_KM, str(path))
+        field = field_from_dataset(ds.load(), GRID_KM, str(path))
     return field, u.astype(np.float64), v.astype(np.float64)
 
 
@@ -201,7 +201,7 @@ def sheared_files(tmp_path_factory):
 
 def _field(path, grid=np.linspace(15.0, 25.0, 11)):
     with xr.open_dataset(path) as ds:
-        return WindField.from_dataset(ds.load(), grid, str(path))
+        return field_from_dataset(ds.load(), grid, str(path))
 
 
 def test_builder_writes_the_cds_layout(sheared_files):

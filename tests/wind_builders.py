@@ -17,7 +17,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from rlhab.data.atmosphere import G0_MPS2, altitude_km
+from rlhab.winds.atmosphere import G0_MPS2, altitude_km
 
 CENTER_LAT, CENTER_LON = 35.0, -106.6
 LEVELS_HPA = (150.0, 100.0, 70.0, 50.0, 30.0, 20.0)

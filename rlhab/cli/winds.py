@@ -9,10 +9,23 @@ import typer
 from rich.markup import escape
 
 from rlhab.cli.common import console, err_console, guarded, is_tty
-from rlhab.data.perturb import PerturbationSpec
-from rlhab.data.synthetic import SondeGridSpec
+from rlhab.cli.fetch import flags_in_errors
+from rlhab.errors import RlhabError
+from rlhab.store import Store
+from rlhab.winds.build.gridding import SondeGridSpec
+from rlhab.winds.build.perturb import PerturbationSpec, perturbation_spec
+from rlhab.winds.build.sondes import build_sonde_truth
+from rlhab.winds.era5 import parse_band, parse_years
+from rlhab.winds.sources import build_perturbed_truth
 
 _P, _G = PerturbationSpec(), SondeGridSpec()  # one source of the defaults
+# library parameter -> this command's flag, for the error line
+FLAGS = {
+    "month": "--month", "years": "--year", "band_km": "--band-km", "bin_m": "--bin-m", "margin_km": "--margin-km",
+    "grid_deg": "--grid-deg", "method": "--method", "sigma_deg": "--sigma-deg", "amplitude_mps": "--amplitude-mps",
+    "length_km": "--length-km", "vertical_km": "--vertical-km", "time_h": "--time-h", "seed": "--seed",
+    "sondes": "--sondes", "download": "--download", "stations_file": "--stations", "igra2_url": "--igra2-url",
+}
 
 _COUNT_LABELS = {
     "files_read": "station files read",
@@ -36,7 +49,7 @@ def register(app: typer.Typer) -> None:
     @guarded
     def build_synthetic_winds(
         month: Optional[int] = typer.Option(None, "--month", help="month 1-12 (required with --sondes/--download)"),
-        region: str = typer.Option("sw-us", "--region", help="named region (rlhab/data/regions.json, or $RLHAB_HOME/regions.json)"),
+        region: str = typer.Option("sw-us", "--region", help="named region (rlhab/winds/regions.json, or $RLHAB_HOME/regions.json)"),
         year: list[str] = typer.Option(["2023"], "--year", help="year(s): repeat or comma-separate; one dataset per year"),
         sondes: Optional[Path] = typer.Option(None, "--sondes", help="folder of IGRA2 station files (*-data.txt or .zip)"),
         stations: Optional[Path] = typer.Option(None, "--stations", help="station list CSV (id,name,lat,lon,elev_m) instead of the region's"),
@@ -59,31 +72,25 @@ def register(app: typer.Typer) -> None:
         out: Optional[Path] = typer.Option(None, "--out", help="write the netCDF file here instead of the store"),
     ) -> None:
         """Build truth winds in the ERA5 layout, for `winds.truth: store:NAME`."""
-        from rlhab.data import era5, synthetic
-        from rlhab.errors import RlhabError
-        from rlhab.store import Store
-
-        store = Store.default()
-        band = era5.parse_band(band_km) if band_km else None
-        if perturb or from_:
-            if not (perturb and from_):
-                raise RlhabError("--from and --perturb go together: --from store:NAME --perturb")
-            if sondes or download:
-                raise RlhabError("--perturb builds from --from, not from soundings: drop --sondes/--download")
-            spec = synthetic.perturbation_spec(amplitude_mps=amplitude_mps, length_km=length_km, vertical_km=vertical_km, time_h=time_h, seed=seed)
-            r = synthetic.build_perturbed_truth(from_, store=store, perturbation=spec, name=name, out=out, band_km=band)
-            _done([r])
-            return
-        spec = synthetic.SondeGridSpec(bin_m=bin_m, margin_km=margin_km, grid_deg=grid_deg, method=method, sigma_deg=sigma_deg, **({"band_km": band} if band else {}))
-        if month is None:
-            raise RlhabError("--month is required: a month 1-12 (the paper's setting: 7)")
-        with _DownloadProgress(enabled=download and is_tty()) as bar:
-            results = synthetic.build_sonde_truth(
-                region, month, era5.parse_years(year), sondes, store=store, spec=spec, stations_file=stations,
-                name=name, out=out, download=download, progress=bar.update if download else None,
-                log=lambda m: err_console.print(f"[dim]{escape(m)}[/]", highlight=False, soft_wrap=True),
-                **({"igra2_url": igra2_url} if igra2_url else {}),
-            )
+        with flags_in_errors(FLAGS):
+            store = Store.default()
+            band = parse_band(band_km) if band_km else None
+            if perturb or from_:
+                if not (perturb and from_):
+                    raise RlhabError("--from and --perturb go together: --from store:NAME --perturb")
+                if sondes or download:
+                    raise RlhabError("--perturb builds from --from, not from soundings: drop --sondes/--download")
+                spec = perturbation_spec(amplitude_mps=amplitude_mps, length_km=length_km, vertical_km=vertical_km, time_h=time_h, seed=seed)
+                _done([build_perturbed_truth(from_, store=store, perturbation=spec, name=name, out=out, band_km=band)])
+                return
+            spec = SondeGridSpec(bin_m=bin_m, margin_km=margin_km, grid_deg=grid_deg, method=method, sigma_deg=sigma_deg, **({"band_km": band} if band else {}))
+            with _DownloadProgress(enabled=download and is_tty()) as bar:
+                results = build_sonde_truth(
+                    region, month, parse_years(year), sondes, store=store, spec=spec, stations_file=stations,
+                    name=name, out=out, download=download, progress=bar.update if download else None,
+                    log=lambda m: err_console.print(f"[dim]{escape(m)}[/]", highlight=False, soft_wrap=True),
+                    **({"igra2_url": igra2_url} if igra2_url else {}),
+                )
         _done(results)
 
 

@@ -1,99 +1,32 @@
-"""Wind fields: an ERA5-layout dataset turned into dense arrays with batched linear lookups.
+"""Dense wind fields on a regular (time, lat, lon, altitude) grid, with batched linear lookups.
 
-Ingest (`canonicalize`) accepts what the Climate Data Store delivers for ERA5 pressure levels
-(u, v, z on ``valid_time`` or ``time``, ``pressure_level`` or ``level``, ``latitude``,
-``longitude``, in any sort order, longitudes in [-180, 180) or [0, 360)) and returns one
-canonical schema. `WindField` then resamples every column from its own geopotential heights
-(z / g0) onto a regular altitude grid, so a lookup is plain multilinear interpolation in time,
-altitude, latitude and longitude over a dense array:
+`WindField.from_levels` resamples every column of pressure-level winds from its own
+geopotential heights (z / g0) onto a regular altitude grid, so a lookup is plain multilinear
+interpolation in time, altitude, latitude and longitude over a dense array:
 
     uv[t, lat, lon, alt]  complex64, u + i v in m/s
 
 Storing u and v as one complex number halves the gathers on the hot path. Points past the
 data's edge take the edge values (never wrapped) and are reported as `outside`.
 
-The forecast is resampled onto the observation levels (a wind column is then one contiguous
-row), the truth onto a fine grid (``winds.truth_grid_km``).
+Pure arrays: reading files and the ERA5 layout are `rlhab.winds.layout`'s business.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from rlhab.data.atmosphere import G0_MPS2
 from rlhab.errors import WindDataError
 from rlhab.geometry.frame import KM_PER_DEG
+from rlhab.winds.atmosphere import G0_MPS2
 
 if TYPE_CHECKING:
-    import xarray as xr
-
     from rlhab.profile import Profile
-    from rlhab.store import Store
 
 UNIX_EPOCH = np.datetime64("1970-01-01T00:00:00", "ns")
-_TIME_NAMES = ("valid_time", "time")
-_LEVEL_NAMES = ("pressure_level", "level", "isobaricInhPa")
-_LAT_NAMES = ("latitude", "lat")
-_LON_NAMES = ("longitude", "lon")
-
-
-# ---------------------------------------------------------------------------------------------
-# ingest: any ERA5-like layout -> canonical (time, pressure_level, latitude, longitude)
-# ---------------------------------------------------------------------------------------------
-def _pick(ds: "xr.Dataset", names: tuple[str, ...], what: str, source: str) -> str:
-    for n in names:
-        if n in ds.dims or n in ds.coords:
-            return n
-    raise WindDataError(f"wind file {source}: no {what} coordinate (expected one of {', '.join(names)})")
-
-
-def canonicalize(ds: "xr.Dataset", source: str) -> "xr.Dataset":
-    """Rename, sort and check an ERA5-layout dataset. Variables u, v, z (m/s, m/s, m^2/s^2).
-
-    Returns dims (time, pressure_level, latitude, longitude): time ascending, pressure
-    descending (altitude ascending), latitude and longitude ascending, longitude in [-180, 180).
-    """
-    missing = [v for v in ("u", "v", "z") if v not in ds.data_vars]
-    if missing:
-        raise WindDataError(
-            f"wind file {source}: missing variable(s) {', '.join(missing)} "
-            "(ERA5 pressure levels need u, v and z: u_component_of_wind, v_component_of_wind, geopotential)"
-        )
-    tn = _pick(ds, _TIME_NAMES, "time", source)
-    ln = _pick(ds, _LEVEL_NAMES, "pressure level", source)
-    la = _pick(ds, _LAT_NAMES, "latitude", source)
-    lo = _pick(ds, _LON_NAMES, "longitude", source)
-    ds = ds[["u", "v", "z"]]
-    for var in ("u", "v", "z"):
-        lacking = [name for name in (tn, ln, la, lo) if name not in ds[var].dims]
-        if lacking:
-            raise WindDataError(
-                f"wind file {source}: variable {var} lacks the {', '.join(lacking)} axis "
-                f"(it has {', '.join(ds[var].dims) or 'none'}; ERA5 pressure levels need time, level, latitude, longitude)"
-            )
-    # ERA5 ensemble/experiment dimensions of length 1 (number, expver) are dropped
-    for d in list(ds.dims):
-        if d not in (tn, ln, la, lo):
-            if ds.sizes[d] != 1:
-                raise WindDataError(f"wind file {source}: unexpected dimension {d!r} of size {ds.sizes[d]}")
-            ds = ds.isel({d: 0}, drop=True)
-    ds = ds.rename({tn: "time", ln: "pressure_level", la: "latitude", lo: "longitude"})
-    drop = [c for c in ds.coords if c not in ("time", "pressure_level", "latitude", "longitude")]
-    ds = ds.drop_vars(drop)
-    ds = ds.transpose("time", "pressure_level", "latitude", "longitude")
-    lon = ds["longitude"].values.astype(np.float64)
-    lon = (lon + 180.0) % 360.0 - 180.0
-    ds = ds.assign_coords(longitude=lon)
-    ds = ds.sortby("time").sortby("pressure_level", ascending=False).sortby("latitude").sortby("longitude")
-    for name in ("time", "latitude", "longitude", "pressure_level"):
-        vals = ds[name].values
-        if len(vals) != len(np.unique(vals)):
-            raise WindDataError(f"wind file {source}: duplicate values on the {name} axis")
-    return ds
 
 
 def _regular(axis: np.ndarray, name: str, source: str) -> tuple[float, float]:
@@ -105,7 +38,6 @@ def _regular(axis: np.ndarray, name: str, source: str) -> tuple[float, float]:
     return float(axis[0]), float(d[0])
 
 
-# ---------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class WindField:
     """Dense winds on a regular (time, lat, lon, altitude) grid; `at` and `column` look them up.
@@ -128,15 +60,18 @@ class WindField:
 
     # ---- construction ---------------------------------------------------------------------
     @classmethod
-    def from_dataset(cls, ds: "xr.Dataset", alt_grid_km: np.ndarray, source: str) -> "WindField":
-        """Resample a dataset (any ERA5 layout) onto `alt_grid_km` column by column."""
-        ds = canonicalize(ds, source)
+    def from_levels(cls, source: str, time, lat, lon, u, v, z, alt_grid_km: np.ndarray, attrs: dict | None = None) -> "WindField":
+        """Resample pressure-level winds onto `alt_grid_km` column by column.
+
+        u, v, z [T, L, NY, NX] (m/s, m/s, m^2/s^2) with pressure decreasing along L; `time`
+        (datetime64), `lat` and `lon` ascending: the canonical layout (`layout.canonicalize`).
+        """
         grid = np.asarray(alt_grid_km, dtype=np.float64)
         if grid.ndim != 1 or len(grid) < 2:
             raise ValueError("alt_grid_km must be a 1-d grid of at least 2 altitudes")
-        u = ds["u"].values.astype(np.float32)
-        v = ds["v"].values.astype(np.float32)
-        z = ds["z"].values.astype(np.float64)
+        u = np.asarray(u, dtype=np.float32)
+        v = np.asarray(v, dtype=np.float32)
+        z = np.asarray(z, dtype=np.float64)
         for name, arr in (("u", u), ("v", v), ("z", z)):
             bad = ~np.isfinite(arr)
             if bad.any():
@@ -171,12 +106,14 @@ class WindField:
 
         K = len(grid)
         uv = (resample(u) + 1j * resample(v)).astype(np.complex64).reshape(T_, NY_, NX_, K)  # [T, NY, NX, K]
-        times = ds["time"].values
+        times = np.asarray(time)
         if not np.issubdtype(times.dtype, np.datetime64):
             raise WindDataError(f"wind file {source}: time axis is not decoded as dates")
         time_s = (times.astype("datetime64[ns]") - UNIX_EPOCH) / np.timedelta64(1, "s")
-        lat0, dlat = _regular(ds["latitude"].values.astype(np.float64), "latitude", source)
-        lon0, dlon = _regular(ds["longitude"].values.astype(np.float64), "longitude", source)
+        lat = np.asarray(lat, dtype=np.float64)
+        lon = np.asarray(lon, dtype=np.float64)
+        lat0, dlat = _regular(lat, "latitude", source)
+        lon0, dlon = _regular(lon, "longitude", source)
         if len(time_s) < 2:
             raise WindDataError(f"wind file {source}: needs at least 2 times, has {len(time_s)}")
         return cls(
@@ -184,13 +121,13 @@ class WindField:
             time_s=time_s.astype(np.float64),
             lat0=lat0,
             dlat=dlat,
-            nlat=ds.sizes["latitude"],
+            nlat=len(lat),
             lon0=lon0,
             dlon=dlon,
-            nlon=ds.sizes["longitude"],
+            nlon=len(lon),
             alt_km=grid,
             uv=uv,
-            attrs=dict(ds.attrs),
+            attrs=dict(attrs or {}),
         )
 
     # ---- properties -----------------------------------------------------------------------
@@ -378,77 +315,3 @@ def _corner_weights(fracs: tuple[np.ndarray, ...]) -> np.ndarray:
         for b, tb in enumerate(right):
             np.multiply(ta, tb, out=out[:, a * len(right) + b])
     return out
-
-
-# ---------------------------------------------------------------------------------------------
-# opening a wind spec: path | store:<name> | embedded:<name>
-# ---------------------------------------------------------------------------------------------
-def resolve_wind_path(spec: str, store: "Store") -> Path:
-    """The netCDF file behind a `winds.*` value, generating the embedded default if needed."""
-    if spec.startswith("embedded:"):
-        from rlhab.data.embedded import ensure_embedded
-
-        return ensure_embedded(spec.removeprefix("embedded:"), store)
-    if spec.startswith("store:"):
-        from rlhab.errors import StoreError
-
-        name = spec.removeprefix("store:")
-        if not store.has_dataset(name):
-            known = ", ".join(d["name"] for d in store.list_datasets()) or "none yet"
-            raise StoreError(f"wind source {spec}: no dataset {name!r} in the store {store.datasets_dir} (have: {known})")
-        return store.dataset_path(name)
-    return Path(spec).expanduser()
-
-
-def open_wind_dataset(path: Path, source: str) -> "xr.Dataset":
-    """Open a netCDF file with xarray, turning every failure into a one-line WindDataError."""
-    import xarray as xr
-
-    if not path.is_file():
-        raise WindDataError(f"wind file {source}: no such file")
-    try:
-        return xr.open_dataset(path, engine=None, decode_timedelta=False)
-    except Exception as err:  # xarray raises many types for unreadable files
-        raise WindDataError(f"wind file {source}: not a readable netCDF file ({type(err).__name__})") from None
-
-
-def load_wind_field(spec: str, alt_grid_km: np.ndarray, store: "Store") -> WindField:
-    path = resolve_wind_path(spec, store)
-    ds = open_wind_dataset(path, spec)
-    try:
-        ds.load()
-        return WindField.from_dataset(ds, alt_grid_km, spec)
-    finally:
-        ds.close()
-
-
-def observation_levels_km(profile: "Profile") -> np.ndarray:
-    """`observation.levels` altitudes evenly spanning the band, ends included."""
-    lo, hi = profile.episode.altitude_km
-    return np.linspace(lo, hi, profile.observation.levels)
-
-
-def truth_grid_km(profile: "Profile") -> np.ndarray:
-    lo, hi = profile.episode.altitude_km
-    n = max(2, int(round((hi - lo) / profile.winds.truth_grid_km)) + 1)
-    return np.linspace(lo, hi, n)
-
-
-@dataclass(frozen=True)
-class Winds:
-    """The pair every run uses: `forecast` is what controllers see, `truth` what moves balloons."""
-
-    forecast: WindField
-    truth: WindField
-
-
-def load_winds(profile: "Profile", store: "Store | None" = None) -> Winds:
-    """Load and check both fields of a profile; the forecast on the observation levels."""
-    from rlhab.store import Store
-
-    store = store or Store.default()
-    forecast = load_wind_field(profile.winds.forecast, observation_levels_km(profile), store)
-    truth = load_wind_field(profile.winds.truth, truth_grid_km(profile), store)
-    forecast.check_holds(profile)
-    truth.check_holds(profile)
-    return Winds(forecast=forecast, truth=truth)

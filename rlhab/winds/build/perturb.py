@@ -12,9 +12,22 @@ comes from the generator seeded with `seed`.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import json
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+from rlhab.errors import RlhabError
+from rlhab.geometry.frame import KM_PER_DEG
+from rlhab.store import Store, validate_name
+from rlhab.winds.atmosphere import altitude_km
+from rlhab.winds.build import TruthResult
+from rlhab.winds.layout import canonicalize, default_band_km, to_cds, write_dataset
+
+if TYPE_CHECKING:
+    import xarray as xr
 
 
 @dataclass(frozen=True)
@@ -30,6 +43,19 @@ class PerturbationSpec:
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+    def check(self) -> "PerturbationSpec":
+        for label, value in (("amplitude_mps", self.amplitude_mps), ("length_km", self.length_km), ("vertical_km", self.vertical_km), ("time_h", self.time_h)):
+            if not value > 0:
+                raise RlhabError(f"{label} {value:g}: must be positive")
+        if self.seed < 0:
+            raise RlhabError(f"seed {self.seed}: must be 0 or more")
+        return self
+
+
+def perturbation_spec(**kwargs) -> PerturbationSpec:
+    """A PerturbationSpec with the given fields changed (None leaves the default)."""
+    return replace(PerturbationSpec(), **{k: v for k, v in kwargs.items() if v is not None})
 
 
 def random_field(
@@ -70,16 +96,12 @@ def perturbation_uv(
     return du, dv
 
 
-def perturb_dataset(ds, spec: PerturbationSpec):
+def perturb_dataset(ds: "xr.Dataset", spec: PerturbationSpec) -> "xr.Dataset":
     """A copy of an ERA5-layout dataset with correlated noise added to u and v.
 
     Noise is evaluated at the levels' standard-atmosphere heights and the dataset's own
     latitude/longitude/time axes, so it follows the data whatever its sort order.
     """
-    from rlhab.data.atmosphere import altitude_km
-    from rlhab.geometry.frame import KM_PER_DEG
-    from rlhab.winds import canonicalize
-
     canon = canonicalize(ds, "perturb input")
     lat = canon["latitude"].values
     lon = canon["longitude"].values
@@ -97,3 +119,33 @@ def perturb_dataset(ds, spec: PerturbationSpec):
         out[var] = out[var].astype(np.float32)
         out[var].attrs = dict(canon[var].attrs)
     return out
+
+
+def perturbed_truth(
+    ds: "xr.Dataset",
+    source: str,
+    store: Store,
+    spec: PerturbationSpec,
+    *,
+    name: str | None = None,
+    out: Path | str | None = None,
+    band_km: tuple[float, float] | None = None,
+) -> TruthResult:
+    """Write truth = `ds` (loaded from `source`) + correlated perturbations, in the ERA5 layout."""
+    canon = perturb_dataset(ds, spec.check())
+    base = source.split(":", 1)[1] if source.startswith(("store:", "embedded:")) else Path(source).stem
+    ds_name = validate_name(name or f"{base}-perturbed")
+    out_ds = to_cds(canon)
+    out_ds.attrs = {
+        **{k: v for k, v in ds.attrs.items() if k not in ("title", "synthetic")},
+        "title": f"Truth winds: {source} + correlated perturbations",
+        "synthetic": 1,
+        "truth_of": source,
+        "rlhab_perturbation": json.dumps(spec.as_dict(), sort_keys=True),
+    }
+    manifest = {"source": "perturbed", "synthetic": True, "truth_of": source, "perturbation": spec.as_dict()}
+    if source.startswith("store:") and store.has_dataset(source[6:]):
+        manifest["truth_of_sha256"] = store.read_manifest(source[6:]).get("sha256")
+    out_path = Path(out).expanduser() if out else None
+    written = write_dataset(out_ds, store, ds_name, manifest, band_km=band_km or default_band_km(), out=out_path)
+    return TruthResult(ds_name, written, out is None, out_ds.sizes["valid_time"], out_ds.sizes["pressure_level"], {}, {})

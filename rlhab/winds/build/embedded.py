@@ -31,15 +31,18 @@ from pathlib import Path
 
 import numpy as np
 
-from rlhab.data.atmosphere import G0_MPS2, altitude_km, temperature_k
-from rlhab.data.perturb import PerturbationSpec, perturb_dataset, random_field
 from rlhab.errors import StoreError
 from rlhab.geometry.frame import KM_PER_DEG
+from rlhab.store import Store
+from rlhab.winds.atmosphere import G0_MPS2, altitude_km, temperature_k
+from rlhab.winds.build.perturb import PerturbationSpec, perturb_dataset, random_field
+from rlhab.winds.layout import CDS_DIMS, cds_dataset, default_band_km, write_dataset
 
 RECIPE_VERSION = 1
 CENTER_LAT, CENTER_LON = 35.0, -106.6
 LEVELS_HPA = (175, 150, 125, 100, 70, 50, 30, 20, 10)
 EMBEDDED = ("sw-us-july", "sw-us-july-truth")
+_SOURCE = "rlhab.data.embedded (not ERA5; generated)"  # written since 0.1.0; kept so the files stay byte-identical
 
 
 def _recipe() -> dict:
@@ -57,8 +60,6 @@ def _recipe() -> dict:
 
 def build_forecast():
     """The synthetic July forecast as an xarray Dataset in the CDS netCDF layout."""
-    import xarray as xr
-
     rec = _recipe()
     rng = np.random.default_rng(rec["forecast_seed"])
     lat = np.round(np.arange(rec["lat"][0], rec["lat"][1] + 1e-9, rec["lat"][2]), 4)
@@ -103,33 +104,14 @@ def build_forecast():
     temp = temperature_k(h) + 2.0
     z = h * 1000.0 * G0_MPS2  # geopotential m^2/s^2
 
-    # CDS layout: valid_time, pressure_level, latitude descending, longitude
-    def da(a: np.ndarray, units: str, long_name: str, std: str):
-        return xr.DataArray(
-            a[:, :, ::-1, :].astype(np.float32),
-            dims=("valid_time", "pressure_level", "latitude", "longitude"),
-            attrs={"units": units, "long_name": long_name, "standard_name": std},
-        )
-
-    ds = xr.Dataset(
-        {
-            "u": da(u, "m s**-1", "U component of wind", "eastward_wind"),
-            "v": da(v, "m s**-1", "V component of wind", "northward_wind"),
-            "z": da(z, "m**2 s**-2", "Geopotential", "geopotential"),
-            "t": da(temp, "K", "Temperature", "air_temperature"),
-        },
-        coords={
-            "valid_time": times.astype("datetime64[ns]"),
-            "pressure_level": ("pressure_level", p_hpa, {"units": "hPa"}),
-            "latitude": ("latitude", lat[::-1], {"units": "degrees_north"}),
-            "longitude": ("longitude", lon, {"units": "degrees_east"}),
-            "number": 0,
-            "expver": "0001",
-        },
+    ds = cds_dataset(
+        times, p_hpa, lat, lon, {"u": u, "v": v, "z": z, "t": temp},
+        level_attrs={"units": "hPa"},
+        coords={"number": 0, "expver": "0001"},
         attrs={
             "title": "rlhab embedded default: SYNTHETIC July Southwestern-US stratospheric winds (forecast)",
             "synthetic": 1,
-            "source": "rlhab.data.embedded (not ERA5; generated)",
+            "source": _SOURCE,
             "rlhab_recipe": json.dumps(rec),
             "Conventions": "CF-1.7",
         },
@@ -145,7 +127,7 @@ def build_truth(forecast=None):
     out = forecast.copy()
     for var in ("u", "v"):
         # canonical order is latitude ascending; the CDS layout is descending
-        out[var] = (("valid_time", "pressure_level", "latitude", "longitude"), canon[var].values[:, :, ::-1, :])
+        out[var] = (CDS_DIMS, canon[var].values[:, :, ::-1, :])
         out[var].attrs = dict(forecast[var].attrs)
     out.attrs = dict(forecast.attrs)
     out.attrs["title"] = "rlhab embedded default: SYNTHETIC July Southwestern-US stratospheric winds (truth)"
@@ -153,17 +135,12 @@ def build_truth(forecast=None):
     return out
 
 
-def _write(ds, store, name: str, recipe_role: str) -> Path:
-    with store.new_dataset_file(name) as tmp:
-        ds.to_netcdf(tmp, engine="netcdf4")
-        return store.register_dataset(
-            name,
-            tmp,
-            {"source": "embedded", "synthetic": True, "recipe": {**_recipe(), "role": recipe_role}},
-        )
+def _write(ds, store: Store, name: str, recipe_role: str) -> Path:
+    manifest = {"source": "embedded", "synthetic": True, "recipe": {**_recipe(), "role": recipe_role}}
+    return write_dataset(ds, store, name, manifest, band_km=default_band_km(), compress=False)
 
 
-def ensure_embedded(which: str, store) -> Path:
+def ensure_embedded(which: str, store: Store) -> Path:
     """Path of an embedded dataset in the store, generating both halves on first use."""
     if which not in EMBEDDED:
         raise StoreError(f"wind source embedded:{which}: unknown embedded dataset (have: {', '.join('embedded:' + e for e in EMBEDDED)})")

@@ -1,4 +1,4 @@
-"""Named data regions: the lat/lon box that ERA5 is fetched for and truth winds are gridded on.
+"""Named fetch areas: the lat/lon box that ERA5 is fetched for and truth winds are gridded on.
 
 The table is data (`regions.json` beside this module); a user extends or overrides it with
 ``$RLHAB_HOME/regions.json`` in the same schema::
@@ -106,7 +106,7 @@ def _read_table(text: str, source: str, base_dir: Path | None) -> dict[str, Data
 
 def regions(home: Path | None = None) -> dict[str, DataRegion]:
     """The bundled table, overlaid with ``<home>/regions.json`` when it exists."""
-    table = _read_table(resources.files("rlhab.data").joinpath("regions.json").read_text(encoding="utf-8"), "rlhab/data/regions.json", None)
+    table = _read_table(resources.files("rlhab.winds").joinpath("regions.json").read_text(encoding="utf-8"), "rlhab/winds/regions.json", None)
     if home is not None:
         user = Path(home) / USER_REGIONS_FILE
         if user.is_file():

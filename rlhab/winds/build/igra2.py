@@ -63,8 +63,8 @@ def read_station_list(source: Path | str, base_dir: Path | None = None) -> list[
     try:
         if path.is_file():
             text = path.read_text(encoding="utf-8")
-        elif "/" not in name and resources.files("rlhab.data").joinpath(name).is_file():
-            text = resources.files("rlhab.data").joinpath(name).read_text(encoding="utf-8")
+        elif "/" not in name and resources.files("rlhab.winds").joinpath(name).is_file():
+            text = resources.files("rlhab.winds").joinpath(name).read_text(encoding="utf-8")
         else:
             raise SondeDataError(f"station list {name}: no such file (and no bundled list of that name)")
     except (OSError, UnicodeDecodeError) as err:
@@ -290,7 +290,7 @@ def read_soundings(
     """
     folder = Path(folder).expanduser()
     if not folder.is_dir():
-        raise SondeDataError(f"--sondes {folder}: no such folder")
+        raise SondeDataError(f"sondes {folder}: no such folder")
     counts = counts or SondeCounts()
     wanted = {s.id for s in stations}
     years = sorted(set(int(y) for y in years))
@@ -377,7 +377,7 @@ def download_station_files(
                 except (requests.ConnectionError, requests.Timeout, requests.exceptions.ChunkedEncodingError, _Transient) as err:
                     if attempt > retries:
                         raise SondeDataError(
-                            f"--download {url}: failed after {attempt} tries ({_reason(err)}); "
+                            f"download {url}: failed after {attempt} tries ({_reason(err)}); "
                             "run again to resume (bytes so far are kept)"
                         ) from None
                     say(f"{sid}: {_reason(err)}; retry {attempt}/{retries} in {retry_wait_s * attempt:g} s")
@@ -389,7 +389,7 @@ def download_station_files(
                     break
                 part.unlink(missing_ok=True)  # complete but not a zip: start over
                 if attempt > retries:
-                    raise SondeDataError(f"--download {url}: the archive sent something that is not a zip of an IGRA2 station file")
+                    raise SondeDataError(f"download {url}: the archive sent something that is not a zip of an IGRA2 station file")
                 say(f"{sid}: download was not a valid zip; retry {attempt}/{retries}")
     return files, missing
 
@@ -418,7 +418,7 @@ def _transfer(session, url: str, part: Path, sid: str, timeout_s: float, progres
         if r.status_code >= 500 or r.status_code == 429:
             raise _Transient(f"HTTP {r.status_code}")
         if r.status_code not in (200, 206):
-            raise SondeDataError(f"--download {url}: HTTP {r.status_code} {r.reason}")
+            raise SondeDataError(f"download {url}: HTTP {r.status_code} {r.reason}")
         if r.status_code == 200:
             have = 0  # the server ignored the range: start over
         length = r.headers.get("Content-Length")

@@ -1,1 +1,0 @@
-"""Where winds come from: the embedded default, ERA5 downloads, radiosonde-built truth fields."""

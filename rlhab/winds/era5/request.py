@@ -1,0 +1,271 @@
+"""An ERA5 request, checked and split before any network call and without credentials.
+
+`plan_era5` validates a request (all that ``--dry-run`` needs) and splits it deterministically:
+a month of hourly u, v, z, t on 7 levels is ~21,000 fields, past the CDS cost limits, so each
+year is split into contiguous day blocks (by variable too when one day is already too much)
+of at most ``max_fields`` fields (variables x levels x days x hours) each. The ``parse_*``
+helpers read the CLI's text forms of hours, years, levels, area and band.
+"""
+
+from __future__ import annotations
+
+import calendar
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from rlhab.errors import RlhabError
+from rlhab.winds.areas import check_area, get_region
+from rlhab.winds.atmosphere import altitude_km
+from rlhab.winds.layout import check_month, default_band_km, output_names
+
+DATASET = "reanalysis-era5-pressure-levels"
+VARIABLES = {"u": "u_component_of_wind", "v": "v_component_of_wind", "z": "geopotential", "t": "temperature"}
+REQUIRED_VARIABLES = ("u", "v", "z")
+DEFAULT_LEVELS_HPA = (150, 125, 100, 70, 50, 30, 20)
+DEFAULT_MAX_FIELDS = 6000  # fields per request; the CDS refuses ~9,000 for this dataset, accepts ~6,000
+GRID_DEG = 0.25  # ERA5's native grid
+BYTES_PER_VALUE = 4  # float32, before netCDF compression
+
+
+# ---------------------------------------------------------------------------------------------
+# text forms of the request's values
+# ---------------------------------------------------------------------------------------------
+def parse_hours(text: str) -> tuple[int, ...]:
+    """'0-23', '0,6,12,18' or '0-23/3' -> sorted unique UTC hours."""
+    out: set[int] = set()
+    try:
+        for item in str(text).split(","):
+            item = item.strip()
+            rng, _, step = item.partition("/")
+            lo, _, hi = rng.partition("-")
+            a, b = int(lo), int(hi) if hi else int(lo)
+            out.update(range(a, b + 1, int(step) if step else 1))
+    except ValueError:
+        raise RlhabError(f"hours {text}: expected hours 0-23 like 0-23, 0,12 or 0-23/3") from None
+    if not out or min(out) < 0 or max(out) > 23:
+        raise RlhabError(f"hours {text}: hours must lie in 0-23 (e.g. 0-23, 0,12 or 0-23/3)")
+    return tuple(sorted(out))
+
+
+def parse_years(items: Sequence[str]) -> tuple[int, ...]:
+    """['2022,2023', '2021'] (repeated and/or comma-separated) -> sorted unique years."""
+    try:
+        years = {int(y) for item in items for y in str(item).split(",") if y.strip()}
+    except ValueError:
+        raise RlhabError(f"years {' '.join(map(str, items))}: expected years like 2023 or 2021,2022") from None
+    if not years:
+        raise RlhabError("years: give at least one year")
+    return tuple(sorted(years))
+
+
+def parse_levels(text: str) -> tuple[int, ...]:
+    """'150,125,100' -> pressure levels in hPa, highest pressure (lowest altitude) first."""
+    try:
+        levels = {int(x) for x in str(text).split(",") if x.strip()}
+    except ValueError:
+        raise RlhabError(f"levels_hpa {text}: expected integer pressure levels in hPa, e.g. 150,125,100,70,50,30,20") from None
+    if len(levels) < 2 or min(levels) < 1 or max(levels) > 1000:
+        raise RlhabError(f"levels_hpa {text}: need at least 2 pressure levels between 1 and 1000 hPa")
+    return tuple(sorted(levels, reverse=True))
+
+
+def parse_area(text: str) -> tuple[float, float, float, float]:
+    """'N,W,S,E' in degrees -> a checked box."""
+    parts = str(text).split(",")
+    if len(parts) != 4:
+        raise RlhabError(f"area {text}: expected N,W,S,E in degrees, e.g. 45,-125,25,-95")
+    return check_area(parts, "area")
+
+
+def parse_band(text: str) -> tuple[float, float]:
+    """'15,25' -> (min, max) altitude in km."""
+    try:
+        lo, hi = (float(x) for x in str(text).split(","))
+    except ValueError:
+        raise RlhabError(f"band_km {text}: expected min,max altitude in km, e.g. 15,25") from None
+    if not 0.0 <= lo < hi <= 60.0:
+        raise RlhabError(f"band_km {text}: need 0 <= min < max <= 60")
+    return lo, hi
+
+
+# ---------------------------------------------------------------------------------------------
+# the plan: validated, split, named; no network
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Era5Part:
+    """One CDS request: a block of days of one year and month, some variables, every level."""
+
+    year: int
+    month: int
+    days: tuple[int, ...]
+    hours: tuple[int, ...]
+    variables: tuple[str, ...]  # short names: u, v, z, t
+    levels_hpa: tuple[int, ...]
+    area: tuple[float, float, float, float]  # N, W, S, E
+
+    def request(self) -> dict:
+        """The request body, in the keys and string forms the new CDS takes."""
+        return {
+            "product_type": ["reanalysis"],
+            "variable": [VARIABLES[v] for v in self.variables],
+            "year": [f"{self.year}"],
+            "month": [f"{self.month:02d}"],
+            "day": [f"{d:02d}" for d in self.days],
+            "time": [f"{h:02d}:00" for h in self.hours],
+            "pressure_level": [str(p) for p in self.levels_hpa],
+            "data_format": "netcdf",
+            "download_format": "unarchived",
+            "area": [float(x) for x in self.area],
+        }
+
+    def key(self) -> str:
+        """Content address of the request (names its cache file)."""
+        return hashlib.sha256(json.dumps(self.request(), sort_keys=True).encode()).hexdigest()[:24]
+
+    @property
+    def fields(self) -> int:
+        return len(self.variables) * len(self.levels_hpa) * len(self.days) * len(self.hours)
+
+    def times(self) -> np.ndarray:
+        """Every valid time the part must hold, datetime64[s], ascending."""
+        return np.array(
+            [np.datetime64(f"{self.year:04d}-{self.month:02d}-{d:02d}T{h:02d}:00", "s") for d in self.days for h in self.hours]
+        )
+
+    def label(self) -> str:
+        days = f"{self.days[0]:02d}" if len(self.days) == 1 else f"{self.days[0]:02d}-{self.days[-1]:02d}"
+        return f"{self.year}-{self.month:02d} days {days} of {','.join(self.variables)}"
+
+
+def grid_size(area: tuple[float, float, float, float]) -> tuple[int, int]:
+    """(latitudes, longitudes) of the 0.25 deg ERA5 grid inside [N, W, S, E]."""
+    n, w, s, e = area
+    return int(math.floor((n - s) / GRID_DEG + 1e-9)) + 1, int(math.floor((e - w) / GRID_DEG + 1e-9)) + 1
+
+
+@dataclass(frozen=True)
+class Era5Output:
+    """One year of the plan: its parts and where the merged dataset goes."""
+
+    year: int
+    name: str
+    out: Path | None  # a file instead of the store
+    parts: tuple[Era5Part, ...]
+
+
+@dataclass(frozen=True)
+class Era5Plan:
+    region: str
+    area: tuple[float, float, float, float]
+    month: int
+    levels_hpa: tuple[int, ...]
+    hours: tuple[int, ...]
+    variables: tuple[str, ...]
+    max_fields: int
+    band_km: tuple[float, float]
+    outputs: tuple[Era5Output, ...]
+
+    @property
+    def parts(self) -> list[Era5Part]:
+        return [p for o in self.outputs for p in o.parts]
+
+    def estimated_bytes(self, part: Era5Part) -> int:
+        ny, nx = grid_size(part.area)
+        return part.fields * ny * nx * BYTES_PER_VALUE
+
+    @property
+    def total_fields(self) -> int:
+        return sum(p.fields for p in self.parts)
+
+    @property
+    def total_bytes(self) -> int:
+        return sum(self.estimated_bytes(p) for p in self.parts)
+
+
+def _split(n_days: int, per_day: int, max_fields: int) -> list[np.ndarray]:
+    per_part = max(1, max_fields // per_day)
+    n_parts = math.ceil(n_days / per_part)
+    return np.array_split(np.arange(1, n_days + 1), n_parts)
+
+
+def plan_era5(
+    region: str,
+    month: int | None,
+    years: Sequence[int] = (2023,),
+    *,
+    area: tuple[float, float, float, float] | None = None,
+    levels_hpa: Sequence[int] = DEFAULT_LEVELS_HPA,
+    hours: Sequence[int] = tuple(range(24)),
+    variables: Sequence[str] = ("u", "v", "z", "t"),
+    max_fields: int = DEFAULT_MAX_FIELDS,
+    band_km: tuple[float, float] | None = None,
+    name: str | None = None,
+    out: Path | str | None = None,
+    home: Path | None = None,
+) -> Era5Plan:
+    """Check everything a request needs and split it into parts; raises RlhabError on bad input."""
+    month = check_month(month)
+    years = tuple(sorted(set(int(y) for y in years)))
+    if not years or min(years) < 1940 or max(years) > 2100:
+        raise RlhabError(f"years {','.join(map(str, years))}: ERA5 starts in 1940; give years from 1940 on")
+    reg = get_region(region, home)
+    box = check_area(area, "area") if area is not None else reg.area
+    unknown = [v for v in variables if v not in VARIABLES]
+    if unknown:
+        raise RlhabError(f"variables {','.join(variables)}: unknown {', '.join(unknown)} (allowed: {', '.join(VARIABLES)})")
+    variables = tuple(v for v in VARIABLES if v in set(variables))
+    lacking = [v for v in REQUIRED_VARIABLES if v not in variables]
+    if lacking:
+        raise RlhabError(f"variables {','.join(variables)}: must include u, v and z (a wind field needs them), lacks {', '.join(lacking)}")
+    levels_hpa = tuple(sorted({int(p) for p in levels_hpa}, reverse=True))
+    band = band_km or default_band_km()
+    lo_km, hi_km = float(altitude_km(levels_hpa[0] * 100.0)), float(altitude_km(levels_hpa[-1] * 100.0))
+    if lo_km > band[0] or hi_km < band[1]:
+        raise RlhabError(
+            f"levels_hpa {','.join(map(str, levels_hpa))}: span {lo_km:.1f}-{hi_km:.1f} km in the standard atmosphere, "
+            f"which does not bracket the {band[0]:g}-{band[1]:g} km band (include 150 or 125 hPa and 20 hPa)"
+        )
+    hours = tuple(sorted(set(int(h) for h in hours)))
+    if max_fields < 1:
+        raise RlhabError(f"max_fields {max_fields}: must be at least 1")
+    ny, nx = grid_size(box)
+    if ny < 2 or nx < 2:
+        raise RlhabError(f"area {','.join(f'{x:g}' for x in box)}: spans fewer than 2 grid points ({GRID_DEG} deg) in latitude or longitude")
+
+    per_day = len(variables) * len(levels_hpa) * len(hours)
+    if per_day <= max_fields:
+        groups = [variables]
+    else:
+        groups = [(v,) for v in variables]
+        per_day = len(levels_hpa) * len(hours)
+        if per_day > max_fields:
+            raise RlhabError(
+                f"max_fields {max_fields}: one day of one variable on {len(levels_hpa)} levels at {len(hours)} hours "
+                f"is already {per_day} fields; ask for fewer `hours` or `levels_hpa`, or raise `max_fields`"
+            )
+    names = {y: (n, o) for y, n, o in output_names(name, f"era5-{region}", month, years, out)}
+    outputs = []
+    for year in years:
+        n_days = calendar.monthrange(year, month)[1]
+        parts = tuple(
+            Era5Part(year, month, tuple(int(d) for d in days), hours, group, levels_hpa, box)
+            for group in groups
+            for days in _split(n_days, per_day, max_fields)
+        )
+        outputs.append(Era5Output(year, names[year][0], names[year][1], parts))
+    return Era5Plan(region, box, month, levels_hpa, hours, variables, max_fields, band, tuple(outputs))
+
+
+def plan_rows(plan: Era5Plan) -> list[dict]:
+    """One row per part for a dry run: what will be asked and about how big it is."""
+    return [
+        {"part": i, "year": p.year, "days": f"{p.days[0]:02d}-{p.days[-1]:02d}", "variables": ",".join(p.variables),
+         "fields": p.fields, "bytes": plan.estimated_bytes(p), "request": p.request()}
+        for i, p in enumerate(plan.parts, start=1)
+    ]
