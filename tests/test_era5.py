@@ -127,6 +127,22 @@ def test_dry_run_prints_the_requests_and_size_without_credentials_or_network(tmp
     assert not (tmp_path / "rlhab").exists()
 
 
+def test_library_errors_name_parameters_and_the_cli_shows_flags(tmp_path, monkeypatch):
+    from rlhab.cli.fetch import FLAGS, with_flags
+
+    assert with_flags("month 13: must be 1-12", FLAGS) == "--month 13: must be 1-12"
+    assert with_flags("max_fields 5: ask for fewer `hours` or `levels_hpa`, or raise `max_fields`", FLAGS) == (
+        "--max-fields 5: ask for fewer --hours or --levels, or raise --max-fields"
+    )
+    assert with_flags("region 'x': unknown, `nothing` here", FLAGS) == "region 'x': unknown, `nothing` here"
+    monkeypatch.setenv("RLHAB_HOME", str(tmp_path / "rlhab"))
+    with pytest.raises(RlhabError, match="^years 1900: ERA5 starts in 1940"):
+        era5.plan_era5("sw-us", 7, [1900])
+    assert "--year 1900: ERA5 starts in 1940" in one_error_line(runner.invoke(app, ["fetch-era5", "--month", "7", "--year", "1900", "--dry-run"]))
+    assert "--month is required" in one_error_line(runner.invoke(app, ["fetch-era5", "--dry-run"]))
+    assert "--hours 0-24: hours must lie in 0-23" in one_error_line(runner.invoke(app, ["fetch-era5", "--month", "7", "--hours", "0-24", "--dry-run"]))
+
+
 # ---- fetching ---------------------------------------------------------------------------------
 def test_fetch_registers_a_dataset_a_profile_can_use(cds, tmp_path):
     from rlhab.profile import load_profile

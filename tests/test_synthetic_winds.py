@@ -191,6 +191,14 @@ def test_bad_options_are_one_line(tmp_path, monkeypatch, args, says):
     assert says in one_error_line(build(tmp_path, "--sondes", str(tmp_path / "sondes"), *args))
 
 
+def test_library_parameters_are_named_as_flags(tmp_path, monkeypatch):
+    monkeypatch.setenv("RLHAB_HOME", str(tmp_path / "rlhab"))
+    assert "--month is required" in one_error_line(runner.invoke(app, ["build-synthetic-winds", "--sondes", str(tmp_path)]))
+    assert "--sondes is required" in one_error_line(runner.invoke(app, ["build-synthetic-winds", "--month", "7"]))
+    perturb = ["build-synthetic-winds", "--from", "store:x", "--perturb", "--amplitude-mps", "0"]
+    assert "--amplitude-mps 0: must be positive" in one_error_line(runner.invoke(app, perturb))
+
+
 def test_perturbing_a_dataset_that_is_not_there_names_it(tmp_path, monkeypatch):
     monkeypatch.setenv("RLHAB_HOME", str(tmp_path / "rlhab"))
     assert "no dataset 'ghost'" in one_error_line(build(tmp_path, "--from", "store:ghost", "--perturb"))

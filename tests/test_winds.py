@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import ast
 import itertools
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +13,8 @@ import xarray as xr
 from rlhab.errors import StoreError, WindDataError
 from rlhab.profile import load_profile
 from rlhab.store import Store
+import rlhab.winds
+from rlhab.errors import RlhabError
 from rlhab.winds import WindField, field_from_dataset, load_wind_field, load_winds, observation_levels_km, truth_grid_km
 from wind_builders import CENTER_LAT, CENTER_LON, axis, hourly, tiny_overrides, write_era5_like
 
@@ -364,3 +368,44 @@ def test_variables_without_a_pressure_level_axis_are_refused_naming_the_file(tmp
     with pytest.raises(WindDataError) as info:
         load_winds(p, Store(tmp_path / "home"))
     assert f"wind file {tmp_path / 'flat.nc'}" in str(info.value) and "\n" not in str(info.value)
+
+
+# ---- the package's layers ------------------------------------------------------------------------
+LAYERS = [
+    "atmosphere", "field", "layout", "areas",
+    "build", "build.perturb", "build.embedded", "build.igra2", "build.gridding", "build.sondes",
+    "era5.errors", "era5.request", "era5.credentials", "era5.merge", "era5.client", "era5.fetch", "era5",
+    "sources", "",
+]
+
+
+def _winds_imports(path: Path) -> set[str]:
+    """rlhab.winds modules a file imports anywhere (functions included), relative to rlhab.winds."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+        for name in names:
+            if name == "rlhab.winds" or name.startswith("rlhab.winds."):
+                found.add(name.removeprefix("rlhab.winds").lstrip("."))
+    return found
+
+
+def test_the_wind_layers_import_one_way():
+    root = Path(rlhab.winds.__file__).parent
+    files = {str(p.relative_to(root).with_suffix("")).replace("/", ".").removesuffix("__init__").rstrip("."): p for p in root.rglob("*.py")}
+    assert set(files) == set(LAYERS), "a new module in rlhab.winds needs its place in LAYERS"
+    for module, path in files.items():
+        for imported in _winds_imports(path):
+            assert LAYERS.index(imported) < LAYERS.index(module), f"rlhab.winds.{module} imports rlhab.winds.{imported}, a later layer"
+    for module, path in files.items():  # the builders and the fetcher stand side by side
+        other = "era5" if module.startswith("build") else "build" if module.startswith("era5") else None
+        assert other is None or not any(i.split(".")[0] == other for i in _winds_imports(path)), module
+
+
+def test_the_month_is_checked_in_one_place():
+    from rlhab.winds.layout import check_month
+
+    assert check_month(7) == 7 and check_month(12) == 12
+    for month, says in ((None, "month is required"), (0, "month 0: must be 1-12"), (13, "month 13: must be 1-12")):
+        with pytest.raises(RlhabError, match=says):
+            check_month(month)

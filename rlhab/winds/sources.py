@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from rlhab.errors import StoreError, WindDataError
+from rlhab.profile import Profile
 from rlhab.store import Store
 from rlhab.winds.build import TruthResult
 from rlhab.winds.build.embedded import ensure_embedded
@@ -23,8 +24,6 @@ from rlhab.winds.layout import field_from_dataset
 
 if TYPE_CHECKING:
     import xarray as xr
-
-    from rlhab.profile import Profile
 
 
 def resolve_wind_path(spec: str, store: Store) -> Path:
@@ -65,13 +64,13 @@ def load_wind_field(spec: str, alt_grid_km: np.ndarray, store: Store) -> WindFie
     return field_from_dataset(load_wind_dataset(spec, store), alt_grid_km, spec)
 
 
-def observation_levels_km(profile: "Profile") -> np.ndarray:
+def observation_levels_km(profile: Profile) -> np.ndarray:
     """`observation.levels` altitudes evenly spanning the band, ends included."""
     lo, hi = profile.episode.altitude_km
     return np.linspace(lo, hi, profile.observation.levels)
 
 
-def truth_grid_km(profile: "Profile") -> np.ndarray:
+def truth_grid_km(profile: Profile) -> np.ndarray:
     lo, hi = profile.episode.altitude_km
     n = max(2, int(round((hi - lo) / profile.winds.truth_grid_km)) + 1)
     return np.linspace(lo, hi, n)
@@ -85,7 +84,7 @@ class WindPair:
     truth: WindField
 
 
-def load_winds(profile: "Profile", store: Store | None = None) -> WindPair:
+def load_winds(profile: Profile, store: Store | None = None) -> WindPair:
     """Load and check both fields of a profile; the forecast on the observation levels."""
     store = store or Store.default()
     forecast = load_wind_field(profile.winds.forecast, observation_levels_km(profile), store)

@@ -62,7 +62,7 @@ def region_stations(region: DataRegion, stations_file: Path | str | None) -> lis
 
 def build_sonde_truth(
     region: str,
-    month: int,
+    month: int | None,
     years: Sequence[int],
     sondes: Path | str | None,
     *,
