@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 from cds_stub import CdsStub, expected_uv, level_height_km
 from loopback_helpers import one_error_line
 from rlhab.cli.main import app
-from rlhab.data import era5
+from rlhab.winds import era5
 from rlhab.errors import RlhabError
 from rlhab.store import Store
 
@@ -90,7 +90,7 @@ def test_several_years_give_one_dataset_each():
 @pytest.mark.parametrize(
     "kwargs, says",
     [
-        ({"month": 13}, "--month 13"),
+        ({"month": 13}, "month 13: must be 1-12"),
         ({"levels_hpa": (100, 70, 50)}, "does not bracket the 15-25 km band"),
         ({"variables": ("u", "v")}, "must include u, v and z"),
         ({"variables": ("u", "v", "z", "q")}, "unknown q"),
@@ -125,6 +125,22 @@ def test_dry_run_prints_the_requests_and_size_without_credentials_or_network(tmp
     assert '"u_component_of_wind"' in result.stdout
     assert "total: 4 request(s), 20,832 fields" in result.stdout and "816.7 MB" in result.stdout  # 20832 x 81 x 121 x 4 B
     assert not (tmp_path / "rlhab").exists()
+
+
+def test_library_errors_name_parameters_and_the_cli_shows_flags(tmp_path, monkeypatch):
+    from rlhab.cli.fetch import FLAGS, with_flags
+
+    assert with_flags("month 13: must be 1-12", FLAGS) == "--month 13: must be 1-12"
+    assert with_flags("max_fields 5: ask for fewer `hours` or `levels_hpa`, or raise `max_fields`", FLAGS) == (
+        "--max-fields 5: ask for fewer --hours or --levels, or raise --max-fields"
+    )
+    assert with_flags("region 'x': unknown, `nothing` here", FLAGS) == "region 'x': unknown, `nothing` here"
+    monkeypatch.setenv("RLHAB_HOME", str(tmp_path / "rlhab"))
+    with pytest.raises(RlhabError, match="^years 1900: ERA5 starts in 1940"):
+        era5.plan_era5("sw-us", 7, [1900])
+    assert "--year 1900: ERA5 starts in 1940" in one_error_line(runner.invoke(app, ["fetch-era5", "--month", "7", "--year", "1900", "--dry-run"]))
+    assert "--month is required" in one_error_line(runner.invoke(app, ["fetch-era5", "--dry-run"]))
+    assert "--hours 0-24: hours must lie in 0-23" in one_error_line(runner.invoke(app, ["fetch-era5", "--month", "7", "--hours", "0-24", "--dry-run"]))
 
 
 # ---- fetching ---------------------------------------------------------------------------------

@@ -10,10 +10,10 @@ from typer.testing import CliRunner
 from igra2_helpers import ALBUQUERQUE, FLAGSTAFF, TUCSON, ArchiveStub, sounding, wind_levels, write_station
 from loopback_helpers import one_error_line
 from rlhab.cli.main import app
-from rlhab.data.atmosphere import pressure_pa
-from rlhab.data.igra2 import SondeCounts, Sounding
-from rlhab.data.regions import DataRegion
-from rlhab.data.synthetic import SondeGridSpec, bin_sounding, grid_soundings
+from rlhab.winds.atmosphere import pressure_pa
+from rlhab.winds.build.igra2 import SondeCounts, Sounding
+from rlhab.winds.areas import DataRegion
+from rlhab.winds.build.gridding import SondeGridSpec, bin_sounding, grid_soundings
 from rlhab.store import Store
 
 runner = CliRunner()
@@ -189,6 +189,14 @@ def test_bad_options_are_one_line(tmp_path, monkeypatch, args, says):
     monkeypatch.setenv("RLHAB_HOME", str(tmp_path / "rlhab"))
     (tmp_path / "sondes").mkdir()
     assert says in one_error_line(build(tmp_path, "--sondes", str(tmp_path / "sondes"), *args))
+
+
+def test_library_parameters_are_named_as_flags(tmp_path, monkeypatch):
+    monkeypatch.setenv("RLHAB_HOME", str(tmp_path / "rlhab"))
+    assert "--month is required" in one_error_line(runner.invoke(app, ["build-synthetic-winds", "--sondes", str(tmp_path)]))
+    assert "--sondes is required" in one_error_line(runner.invoke(app, ["build-synthetic-winds", "--month", "7"]))
+    perturb = ["build-synthetic-winds", "--from", "store:x", "--perturb", "--amplitude-mps", "0"]
+    assert "--amplitude-mps 0: must be positive" in one_error_line(runner.invoke(app, perturb))
 
 
 def test_perturbing_a_dataset_that_is_not_there_names_it(tmp_path, monkeypatch):
