@@ -12,17 +12,27 @@ from typing import Callable
 
 import numpy as np
 
-from rlhab import __version__
+from rlhab.baseline import VoronoiController
+from rlhab.errors import RlhabError
+from rlhab.marl.qmix import QMIXConfig, Trainer
+from rlhab.marl.replay import ReplayBuffer
+from rlhab.marl.vec import CoverageVecEnv, coverage_replay_fields
+from rlhab.metrics import episode_metrics
+from rlhab.observe import Observer
+from rlhab.profile import DEFAULT_PROFILE, load_profile
+from rlhab.report.animate import animate_episode
+from rlhab.report.compare import compare_report
+from rlhab.rewards import reward_function
+from rlhab.rollout import rollout
+from rlhab.runs import trajectories_dataset, write_run
+from rlhab.sim import Simulator
+from rlhab.store import Store
+from rlhab.version import __version__
+from rlhab.views import ForecastView
+from rlhab.winds import load_winds
 
 
-def _setup(profile_name: str = "six_agents.yaml", overrides: dict | None = None):
-    from rlhab.observe import Observer
-    from rlhab.profile import load_profile
-    from rlhab.rewards import reward_function
-    from rlhab.sim import Simulator
-    from rlhab.views import ForecastView
-    from rlhab.winds import load_winds
-
+def _setup(profile_name: str = DEFAULT_PROFILE, overrides: dict | None = None):
     profile = load_profile(profile_name, overrides)
     winds = load_winds(profile)
     sim = Simulator(profile, winds)
@@ -60,9 +70,6 @@ def bench_sim(batch_sizes=(16, 64, 256, 1024), min_seconds: float = 1.0, repeats
 def bench_train(min_seconds: float = 10.0, repeats: int = 1) -> dict:
     """QMIX training on six_agents.yaml's own settings: env-steps/s including updates, updates/s,
     replay bytes per transition; also the paper's 4 x 256 agent network at the same ratio."""
-    from rlhab.marl.qmix import QMIXConfig, Trainer
-    from rlhab.marl.replay import ReplayBuffer
-    from rlhab.marl.vec import CoverageVecEnv, coverage_replay_fields
 
     profile, winds, sim, _ = _setup()
     out: dict = {}
@@ -97,10 +104,6 @@ def bench_baseline(min_seconds: float = 1.0, repeats: int = 1, batch: int = 128)
 
     Quick runs (min_seconds < 1) time a tenth of an episode and scale to full episodes.
     """
-    from rlhab.baseline import VoronoiController
-    from rlhab.metrics import episode_metrics
-    from rlhab.profile import load_profile
-    from rlhab.rollout import rollout
 
     profile, winds, _, _ = _setup()
     full = profile.episode.steps
@@ -134,14 +137,6 @@ def bench_report(min_seconds: float = 1.0, repeats: int = 1) -> dict:
     import tempfile
     from pathlib import Path
 
-    from rlhab.baseline import VoronoiController
-    from rlhab.metrics import episode_metrics
-    from rlhab.profile import load_profile
-    from rlhab.report.animate import animate_episode
-    from rlhab.report.compare import compare_report
-    from rlhab.rollout import rollout
-    from rlhab.runs import trajectories_dataset, write_run
-    from rlhab.store import Store
 
     profile, winds, _, _ = _setup()
     quick = min_seconds < 1.0
@@ -185,7 +180,6 @@ def run_benchmarks(names: list[str] | None = None, quick: bool = False) -> dict:
     }
     for name in names or list(BENCHMARKS):
         if name not in BENCHMARKS:
-            from rlhab.errors import RlhabError
 
             raise RlhabError(f"names {name}: unknown benchmark (allowed: {', '.join(BENCHMARKS)})", param="names")
         kwargs = {"min_seconds": 0.2, "repeats": 1} if quick else {}

@@ -12,7 +12,7 @@
 | render | ``rgb_array``: the circle, balloons, trails and an altitude strip |
 
 Arguments: ``profile`` (bundled name, path or Profile), ``render_mode``, ``overrides`` (dotted
-keys), ``winds`` (a loaded `Winds`, to share one between many envs), ``store``.
+keys), ``winds`` (a loaded `WindPair`, to share one between many envs), ``store``.
 
 ``reset(seed=S)`` starts episode 0 of seed S; each further ``reset()`` without a seed starts the
 next episode of that seed, so a run of resets walks the same episodes ``rlhab baseline --seed S``
@@ -33,7 +33,7 @@ from rlhab.render import render_frame
 from rlhab.rewards import reward_function
 from rlhab.sim import Simulator
 from rlhab.views import ForecastView
-from rlhab.winds import Winds, load_winds
+from rlhab.winds import WindPair, load_winds
 
 
 class CoverageEnv(ParallelEnv):
@@ -44,7 +44,7 @@ class CoverageEnv(ParallelEnv):
         profile: str | Profile = "six_agents.yaml",
         render_mode: str | None = None,
         overrides: dict | None = None,
-        winds: Winds | None = None,
+        winds: WindPair | None = None,
         store=None,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:

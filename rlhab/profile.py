@@ -66,7 +66,7 @@ class Episode(_Section):
         return v
 
 
-class Winds(_Section):
+class WindsSection(_Section):
     """Where winds come from: a netCDF path, ``store:<name>``, or ``embedded:<name>``."""
 
     forecast: str = Field("embedded:sw-us-july", min_length=1, description="what agents observe")
@@ -167,7 +167,7 @@ class Profile(_Section):
     seed: Seed = 0
     region: Region = Region()
     episode: Episode = Episode()
-    winds: Winds = Winds()
+    winds: WindsSection = WindsSection()
     observation: Observation = Observation()
     reward: Reward = Reward()
     dynamics: Dynamics = Dynamics()

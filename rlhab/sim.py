@@ -19,7 +19,7 @@ import numpy as np
 from rlhab.errors import WindDataError
 from rlhab.geometry.frame import ground_velocity_kmps, xy_to_latlon
 from rlhab.profile import Profile
-from rlhab.winds import Winds
+from rlhab.winds import WindPair
 
 DESCEND, MAINTAIN, ASCEND = 0, 1, 2
 ACTION_NAMES = ("descend", "maintain", "ascend")
@@ -63,7 +63,7 @@ def episode_rng(seed: int, episode: int) -> np.random.Generator:
 class Simulator:
     """Physics of a profile over a pair of wind fields. Stateless: `reset` and `step` return states."""
 
-    def __init__(self, profile: Profile, winds: Winds):
+    def __init__(self, profile: Profile, winds: WindPair):
         self.profile = profile
         self.winds = winds
         self.n_agents = profile.agents

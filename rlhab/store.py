@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from rlhab.errors import StoreError
+from rlhab.version import __version__
 
 def _file_mode() -> int:
     """rw for whoever the umask allows (mkstemp's files start private, 0600)."""
@@ -175,8 +176,6 @@ class Store:
             man_path.unlink()  # the old manifest must not vouch for the new data
         os.chmod(data_file, _FILE_MODE)
         os.replace(data_file, final)
-        from rlhab import __version__
-
         full = {
             "name": name,
             "created": utc_now(),

@@ -11,7 +11,7 @@ from rlhab.observe import Observer
 from rlhab.profile import load_profile
 from rlhab.rollout import Trajectories
 from rlhab.views import ForecastView
-from rlhab.winds import WindField, Winds, observation_levels_km
+from rlhab.winds import WindField, WindPair, observation_levels_km
 
 TINY = {"episode.steps": 30, "agents": 3}
 
@@ -75,7 +75,7 @@ def uniform_field(profile, heading_deg, speed_mps=10.0, source="hand-made") -> W
     )
 
 
-def hand_winds(profile, heading_deg, speed_mps=10.0) -> Winds:
+def hand_winds(profile, heading_deg, speed_mps=10.0) -> WindPair:
     """Forecast from `uniform_field`; a truth that is calm (it only has to exist for the simulator)."""
     forecast = uniform_field(profile, heading_deg, speed_mps)
-    return Winds(forecast=forecast, truth=dataclasses.replace(forecast, uv=np.zeros_like(forecast.uv), source="calm"))
+    return WindPair(forecast=forecast, truth=dataclasses.replace(forecast, uv=np.zeros_like(forecast.uv), source="calm"))

@@ -128,13 +128,15 @@ def test_dry_run_prints_the_requests_and_size_without_credentials_or_network(tmp
 
 
 def test_library_errors_name_parameters_and_the_cli_shows_flags(tmp_path, monkeypatch):
-    from rlhab.cli.fetch import FLAGS, with_flags
+    from rlhab.cli.common import PARAM_ALIASES, flag_message
 
-    assert with_flags("month 13: must be 1-12", FLAGS) == "--month 13: must be 1-12"
-    assert with_flags("max_fields 5: ask for fewer `hours` or `levels_hpa`, or raise `max_fields`", FLAGS) == (
+    flags = {"month": "--month", "hours": "--hours", "levels": "--levels", "max_fields": "--max-fields"}
+    flags["levels_hpa"] = flags[PARAM_ALIASES["levels_hpa"]]
+    assert flag_message(RlhabError("month 13: must be 1-12"), flags) == "--month 13: must be 1-12"
+    assert flag_message(RlhabError("max_fields 5: ask for fewer `hours` or `levels_hpa`, or raise `max_fields`"), flags) == (
         "--max-fields 5: ask for fewer --hours or --levels, or raise --max-fields"
     )
-    assert with_flags("region 'x': unknown, `nothing` here", FLAGS) == "region 'x': unknown, `nothing` here"
+    assert flag_message(RlhabError("region 'x': unknown, `nothing` here"), flags) == "region 'x': unknown, `nothing` here"
     monkeypatch.setenv("RLHAB_HOME", str(tmp_path / "rlhab"))
     with pytest.raises(RlhabError, match="^years 1900: ERA5 starts in 1940"):
         era5.plan_era5("sw-us", 7, [1900])

@@ -15,7 +15,7 @@ from rlhab.profile import load_profile
 from rlhab.store import Store
 import rlhab.winds
 from rlhab.errors import RlhabError
-from rlhab.winds import WindField, field_from_dataset, load_wind_field, load_winds, observation_levels_km, truth_grid_km
+from rlhab.winds import field_from_dataset, load_wind_field, load_winds, observation_levels_km, truth_grid_km
 from wind_builders import CENTER_LAT, CENTER_LON, axis, hourly, tiny_overrides, write_era5_like
 
 # levels at exact heights 14, 16, ..., 26 km in every column, so the field's altitude grid holds

@@ -7,7 +7,6 @@ from typing import Optional
 
 import typer
 
-from rlhab.bench import run_benchmarks
 from rlhab.cli.common import console, guarded
 
 
@@ -20,6 +19,8 @@ def register(app: typer.Typer) -> None:
         quick: bool = typer.Option(False, "--quick", help="short timings, for a smoke run"),
     ) -> None:
         """Measure simulator agent-steps/s (and the other hot paths) on this machine."""
+        from rlhab.bench import run_benchmarks  # pulls in torch: only when benchmarking
+
         result = run_benchmarks(only, quick=quick)
         if json_:
             typer.echo(json.dumps(result, sort_keys=True))

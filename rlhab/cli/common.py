@@ -43,11 +43,19 @@ SetOpt = typer.Option(None, "--set", help="override a profile key, e.g. --set ep
 PARAM_ALIASES = {
     "override": "set_",
     "out_dir": "out",
+    "train_dir": "run",
     "shown_episodes": "episodes_shown",
     "resamples": "bootstrap",
     "run_specs": "runs",
     "names": "only",
+    "years": "year",
+    "levels_hpa": "levels",
+    "stations_file": "stations",
 }
+
+
+_LEADING = re.compile(r"^[a-z][a-z0-9_]*(?=[ :]|$)")
+_QUOTED = re.compile(r"`([a-z][a-z0-9_]*)`")
 
 
 def command_flags(fn: Callable[..., Any]) -> dict[str, str]:
@@ -63,12 +71,15 @@ def command_flags(fn: Callable[..., Any]) -> dict[str, str]:
 
 
 def flag_message(err: RlhabError, flags: dict[str, str]) -> str:
-    """The error's line as the command's user knows it: the parameter it is about, and any
-    ``param=value`` hint, written as flags."""
-    text = str(err)
+    """The error's line as the command's user knows it: the parameter it is about (`err.param`,
+    or a leading parameter name), any ``param=value`` hint and any `param` in backticks, written
+    as flags."""
+    text = _QUOTED.sub(lambda m: flags.get(m.group(1), m.group(0)), str(err))
     for param, flag in flags.items():
         text = re.sub(rf"(?<![\w.-]){re.escape(param)}=", f"{flag} ", text)
     param = getattr(err, "param", None)
+    if param is None and (lead := _LEADING.match(text)) and lead.group(0) in flags:
+        param = lead.group(0)
     if param in flags:
         if text.startswith((f"{param} ", f"{param}:")):
             return flags[param] + text[len(param) :]

@@ -2,48 +2,17 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
-import re
 from pathlib import Path
-from typing import Iterator, Optional
+from typing import Optional
 
 import typer
 from rich.markup import escape
 
 from rlhab.cli.common import console, err_console, guarded, is_tty
-from rlhab.errors import RlhabError
 from rlhab.store import Store
 from rlhab.winds import era5
 from rlhab.winds.era5 import DEFAULT_LEVELS_HPA, DEFAULT_MAX_FIELDS, VARIABLES
-
-# library parameter -> this command's flag, for the error line
-FLAGS = {
-    "month": "--month", "years": "--year", "area": "--area", "levels_hpa": "--levels", "hours": "--hours",
-    "variables": "--variables", "max_fields": "--max-fields", "band_km": "--band-km", "retries": "--retries",
-    "retry_wait_s": "--retry-wait-s",
-}
-_LEADING = re.compile(r"^[a-z][a-z0-9_]*(?=[ :]|$)")
-_QUOTED = re.compile(r"`([a-z][a-z0-9_]*)`")
-
-
-def with_flags(message: str, flags: dict[str, str]) -> str:
-    """A library error line in CLI terms: its leading parameter and any `param` become flags.
-
-    ``month 13: must be 1-12`` -> ``--month 13: must be 1-12``; names not in `flags` stay.
-    """
-    message = _QUOTED.sub(lambda m: flags.get(m.group(1), m.group(0)), message)
-    return _LEADING.sub(lambda m: flags.get(m.group(0), m.group(0)), message, count=1)
-
-
-@contextlib.contextmanager
-def flags_in_errors(flags: dict[str, str]) -> Iterator[None]:
-    """Re-raise an RlhabError from the block with its parameters named as flags (`with_flags`)."""
-    try:
-        yield
-    except RlhabError as err:
-        err.args = (with_flags(str(err), flags),)
-        raise
 
 
 def register(app: typer.Typer) -> None:
@@ -66,37 +35,36 @@ def register(app: typer.Typer) -> None:
         retry_wait_s: float = typer.Option(30.0, "--retry-wait-s", help="seconds between retries (and the longest wait between job polls)"),
     ) -> None:
         """Download ERA5 u, v, z (and t) with cdsapi, split to fit the CDS cost limits, resumable."""
-        with flags_in_errors(FLAGS):
-            store = Store.default()
-            plan = era5.plan_era5(
-                region,
-                month,
-                era5.parse_years(year),
-                area=era5.parse_area(area) if area else None,
-                levels_hpa=era5.parse_levels(levels),
-                hours=era5.parse_hours(hours),
-                variables=[v.strip() for v in variables.split(",") if v.strip()],
-                max_fields=max_fields,
-                band_km=era5.parse_band(band_km) if band_km else None,
-                name=name,
-                out=out,
-                home=store.root,
+        store = Store.default()
+        plan = era5.plan_era5(
+            region,
+            month,
+            era5.parse_years(year),
+            area=era5.parse_area(area) if area else None,
+            levels_hpa=era5.parse_levels(levels),
+            hours=era5.parse_hours(hours),
+            variables=[v.strip() for v in variables.split(",") if v.strip()],
+            max_fields=max_fields,
+            band_km=era5.parse_band(band_km) if band_km else None,
+            name=name,
+            out=out,
+            home=store.root,
+        )
+        if dry_run:
+            _print_plan(plan)
+            return
+        results = era5.fetch_era5(
+            plan, store, progress=is_tty(), log=lambda m: err_console.print(f"[dim]{escape(m)}[/]", highlight=False, soft_wrap=True),
+            retries=retries, retry_wait_s=retry_wait_s,
+        )
+        for r in results:
+            where = f"store:{r.name}" if r.in_store else str(r.path)
+            console.print(
+                f"[bold]{r.name}[/]: {r.times} times, levels {r.levels_span_km[0]:.1f}-{r.levels_span_km[1]:.1f} km, "
+                f"{r.parts_downloaded} part(s) downloaded, {r.parts_reused} reused -> {r.path}",
+                highlight=False, soft_wrap=True,
             )
-            if dry_run:
-                _print_plan(plan)
-                return
-            results = era5.fetch_era5(
-                plan, store, progress=is_tty(), log=lambda m: err_console.print(f"[dim]{escape(m)}[/]", highlight=False, soft_wrap=True),
-                retries=retries, retry_wait_s=retry_wait_s,
-            )
-            for r in results:
-                where = f"store:{r.name}" if r.in_store else str(r.path)
-                console.print(
-                    f"[bold]{r.name}[/]: {r.times} times, levels {r.levels_span_km[0]:.1f}-{r.levels_span_km[1]:.1f} km, "
-                    f"{r.parts_downloaded} part(s) downloaded, {r.parts_reused} reused -> {r.path}",
-                    highlight=False, soft_wrap=True,
-                )
-                console.print(f"use it with --set winds.forecast={where}", highlight=False, soft_wrap=True)
+            console.print(f"use it with --set winds.forecast={where}", highlight=False, soft_wrap=True)
 
 
 def _print_plan(plan) -> None:

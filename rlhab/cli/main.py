@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from rlhab import __version__
+from rlhab.version import __version__
 from rlhab.cli import baseline, bench, evaluate, fetch, profile, report, train, winds
 
 app = typer.Typer(

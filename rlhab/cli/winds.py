@@ -9,7 +9,6 @@ import typer
 from rich.markup import escape
 
 from rlhab.cli.common import console, err_console, guarded, is_tty
-from rlhab.cli.fetch import flags_in_errors
 from rlhab.errors import RlhabError
 from rlhab.store import Store
 from rlhab.winds.build.gridding import SondeGridSpec
@@ -19,13 +18,6 @@ from rlhab.winds.era5 import parse_band, parse_years
 from rlhab.winds.sources import build_perturbed_truth
 
 _P, _G = PerturbationSpec(), SondeGridSpec()  # one source of the defaults
-# library parameter -> this command's flag, for the error line
-FLAGS = {
-    "month": "--month", "years": "--year", "band_km": "--band-km", "bin_m": "--bin-m", "margin_km": "--margin-km",
-    "grid_deg": "--grid-deg", "method": "--method", "sigma_deg": "--sigma-deg", "amplitude_mps": "--amplitude-mps",
-    "length_km": "--length-km", "vertical_km": "--vertical-km", "time_h": "--time-h", "seed": "--seed",
-    "sondes": "--sondes", "download": "--download", "stations_file": "--stations", "igra2_url": "--igra2-url",
-}
 
 _COUNT_LABELS = {
     "files_read": "station files read",
@@ -72,25 +64,24 @@ def register(app: typer.Typer) -> None:
         out: Optional[Path] = typer.Option(None, "--out", help="write the netCDF file here instead of the store"),
     ) -> None:
         """Build truth winds in the ERA5 layout, for `winds.truth: store:NAME`."""
-        with flags_in_errors(FLAGS):
-            store = Store.default()
-            band = parse_band(band_km) if band_km else None
-            if perturb or from_:
-                if not (perturb and from_):
-                    raise RlhabError("--from and --perturb go together: --from store:NAME --perturb")
-                if sondes or download:
-                    raise RlhabError("--perturb builds from --from, not from soundings: drop --sondes/--download")
-                spec = perturbation_spec(amplitude_mps=amplitude_mps, length_km=length_km, vertical_km=vertical_km, time_h=time_h, seed=seed)
-                _done([build_perturbed_truth(from_, store=store, perturbation=spec, name=name, out=out, band_km=band)])
-                return
-            spec = SondeGridSpec(bin_m=bin_m, margin_km=margin_km, grid_deg=grid_deg, method=method, sigma_deg=sigma_deg, **({"band_km": band} if band else {}))
-            with _DownloadProgress(enabled=download and is_tty()) as bar:
-                results = build_sonde_truth(
-                    region, month, parse_years(year), sondes, store=store, spec=spec, stations_file=stations,
-                    name=name, out=out, download=download, progress=bar.update if download else None,
-                    log=lambda m: err_console.print(f"[dim]{escape(m)}[/]", highlight=False, soft_wrap=True),
-                    **({"igra2_url": igra2_url} if igra2_url else {}),
-                )
+        store = Store.default()
+        band = parse_band(band_km) if band_km else None
+        if perturb or from_:
+            if not (perturb and from_):
+                raise RlhabError("--from and --perturb go together: --from store:NAME --perturb")
+            if sondes or download:
+                raise RlhabError("--perturb builds from --from, not from soundings: drop --sondes/--download")
+            spec = perturbation_spec(amplitude_mps=amplitude_mps, length_km=length_km, vertical_km=vertical_km, time_h=time_h, seed=seed)
+            _done([build_perturbed_truth(from_, store=store, perturbation=spec, name=name, out=out, band_km=band)])
+            return
+        spec = SondeGridSpec(bin_m=bin_m, margin_km=margin_km, grid_deg=grid_deg, method=method, sigma_deg=sigma_deg, **({"band_km": band} if band else {}))
+        with _DownloadProgress(enabled=download and is_tty()) as bar:
+            results = build_sonde_truth(
+                region, month, parse_years(year), sondes, store=store, spec=spec, stations_file=stations,
+                name=name, out=out, download=download, progress=bar.update if download else None,
+                log=lambda m: err_console.print(f"[dim]{escape(m)}[/]", highlight=False, soft_wrap=True),
+                **({"igra2_url": igra2_url} if igra2_url else {}),
+            )
         _done(results)
 
 

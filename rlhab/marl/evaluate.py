@@ -16,6 +16,7 @@ from typing import Callable
 from rlhab.controllers.policy import QMIXController
 from rlhab.errors import RlhabError
 from rlhab.marl.policy import QMIXPolicy, load_checkpoint
+from rlhab.marl.qmix import check_device
 from rlhab.metrics import DEFAULT_GRID_KM, episode_metrics, summarize_rows
 from rlhab.rollout import rollout
 from rlhab.runs import CHECKPOINTS, existing_checkpoint, partial_dir, read_profile, write_run
@@ -46,34 +47,28 @@ def evaluate_run(
     """Episodes 0..episodes-1 of `seed` (default: the profile's) flown by a trained policy."""
     train_dir = Path(train_dir).expanduser()
     if checkpoint not in CHECKPOINTS:
-        raise RlhabError(f"--checkpoint {checkpoint}: not allowed (allowed: {', '.join(CHECKPOINTS)})")
+        raise RlhabError(f"checkpoint {checkpoint}: not allowed (allowed: {', '.join(CHECKPOINTS)})", param="checkpoint")
     if episodes < 1:
-        raise RlhabError(f"--episodes {episodes}: must be at least 1")
+        raise RlhabError(f"episodes {episodes}: must be at least 1", param="episodes")
     if batch_size < 1:
-        raise RlhabError(f"--batch-size {batch_size}: must be at least 1")
+        raise RlhabError(f"batch_size {batch_size}: must be at least 1", param="batch_size")
     if not train_dir.is_dir():
-        raise RlhabError(f"--run {train_dir}: no such folder")
+        raise RlhabError(f"train_dir {train_dir}: no such folder", param="train_dir")
     ck_path = existing_checkpoint(train_dir, checkpoint)
     profile = read_profile(train_dir)
-    if device == "cuda":
-        import torch
-
-        if not torch.cuda.is_available():
-            raise RlhabError(f"--device cuda: CUDA is not available here (torch {torch.__version__}); use --device cpu")
-    elif device != "cpu":
-        raise RlhabError(f"--device {device}: not allowed (allowed: cpu, cuda)")
+    check_device(device)
     sd = load_checkpoint(ck_path)
     policy = QMIXPolicy.from_checkpoint(sd, device)
     if policy.spec["n_agents"] != profile.agents or policy.spec["obs_size"] != profile.obs_size():
-        raise RlhabError(f"--run {train_dir}: the checkpoint's network does not fit the run's profile.yaml")
+        raise RlhabError(f"train_dir {train_dir}: the checkpoint's network does not fit the run's profile.yaml", param="train_dir")
     seed = profile.seed if seed is None else int(seed)
     if seed < 0:
-        raise RlhabError(f"--seed {seed}: must be >= 0")
+        raise RlhabError(f"seed {seed}: must be >= 0", param="seed")
     store = store or Store.default()
     winds = load_winds(profile, store)
     run_dir = Path(out_dir).expanduser() if out_dir is not None else store.new_run_dir("evaluate", Path(profile.name).stem)
     if run_dir.exists() and not run_dir.is_dir():
-        raise RlhabError(f"--out {run_dir}: exists and is not a folder")
+        raise RlhabError(f"out_dir {run_dir}: exists and is not a folder", param="out_dir")
     t0 = time.perf_counter()
     controller = QMIXController(policy, sha256_file(ck_path), int(sd["config"].get("decision_interval_steps", 1)))
     traj = rollout(profile, winds, controller, seed, range(episodes), batch_size, progress, checkpoint_dir=partial_dir(run_dir))

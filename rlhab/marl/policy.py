@@ -13,6 +13,7 @@ import torch
 
 from rlhab.errors import RlhabError
 from rlhab.marl.networks import AgentNet
+from rlhab.marl.qmix import policy_spec
 from rlhab.store import atomic_path
 
 CHECKPOINT_FORMAT = "rlhab-qmix"
@@ -29,8 +30,6 @@ class QMIXPolicy:
 
     @classmethod
     def from_trainer(cls, trainer) -> "QMIXPolicy":
-        from rlhab.marl.qmix import policy_spec
-
         spec = policy_spec(trainer.venv)
         agent = AgentNet(spec["obs_size"], spec["n_agents"], spec["n_actions"], trainer.cfg.hidden_sizes)
         agent.load_state_dict(trainer.learner.agent.state_dict())

@@ -76,7 +76,7 @@ def train_run(
     """Train QMIX on the profile's task into a run folder (new, `out`, or `resume`d); returns a summary.
 
     The Ctrl-C of a user writes last.pt and re-raises KeyboardInterrupt after the folder is whole.
-    `winds` (a loaded `Winds` for the profile) saves loading them again; `started(run_dir)` is
+    `winds` (a loaded `WindPair` for the profile) saves loading them again; `started(run_dir)` is
     called once the folder is set up and training begins. `threads` sets torch's CPU threads for
     the process (None: torch's choice); `profile` None is the default profile.
     """

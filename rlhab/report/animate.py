@@ -16,7 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from rlhab.errors import RlhabError
+from rlhab.geometry.voronoi import cell_polygons
 from rlhab.metrics import coverage_heatmap
+from rlhab.report.figures import balloon_colors
 from rlhab.store import atomic_path
 
 
@@ -55,9 +57,6 @@ def animate_episode(
     from matplotlib.collections import PolyCollection
     from matplotlib.figure import Figure
     from PIL import Image
-
-    from rlhab.baseline import cell_polygons
-    from rlhab.report.figures import balloon_colors
 
     out_path = Path(out_path)
     if out_path.suffix.lower() != ".gif":

@@ -19,7 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from rlhab import __version__
+from rlhab.version import __version__
 from rlhab.errors import RlhabError
 from rlhab.metrics import coverage_heatmap
 from rlhab.report import figures as F

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from rlhab.geometry.voronoi import cell_polygons, lloyd_relaxation
 from rlhab.report.labels import METRICS, TEAM_MARKERS, controller_color, controller_name
 
 _RC = {
@@ -266,8 +267,6 @@ def random_disc_points(n: int, radius_km: float, seed: int) -> np.ndarray:
 
 
 def _draw_cells(ax, generators_km: np.ndarray, radius_km: float, colors) -> None:
-    from rlhab.baseline import cell_polygons
-
     for poly, c in zip(cell_polygons(generators_km, radius_km), colors):
         if len(poly) >= 3:
             ax.fill(poly[:, 0], poly[:, 1], facecolor=c, alpha=0.22, edgecolor="0.25", lw=0.8)
@@ -276,8 +275,6 @@ def _draw_cells(ax, generators_km: np.ndarray, radius_km: float, colors) -> None
 @_styled
 def voronoi_partitions(team_sizes: list[int], radius_km: float, iterations: int, seed: int = 0):
     """Cells of random starts after `iterations` Lloyd steps, clipped to the circle (one panel per size)."""
-    from rlhab.baseline import lloyd_relaxation
-
     ncol = min(len(team_sizes), 2) if len(team_sizes) == 4 else len(team_sizes)
     nrow = int(np.ceil(len(team_sizes) / ncol))
     fig = new_figure(3.0 * ncol, 3.0 * nrow)

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rlhab import __version__
+from rlhab.version import __version__
 from rlhab.errors import StoreError
 from rlhab.metrics import METRIC_COLUMNS
 from rlhab.profile import Profile

@@ -16,7 +16,7 @@ from typing import Any, Callable
 
 import yaml
 
-from rlhab import __version__
+from rlhab.version import __version__
 from rlhab.errors import StoreError
 from rlhab.profile import Profile, profile_from_dict
 from rlhab.store import atomic_write_json, utc_now

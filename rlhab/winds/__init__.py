@@ -23,9 +23,8 @@ from rlhab.winds.sources import (
     truth_grid_km,
 )
 
-Winds = WindPair  # the name sim, env and tests import; `rlhab.profile.Winds` is the profile's section
 
 __all__ = [
-    "UNIX_EPOCH", "ColumnCache", "WindField", "WindPair", "Winds", "canonicalize", "field_from_dataset",
+    "UNIX_EPOCH", "ColumnCache", "WindField", "WindPair", "canonicalize", "field_from_dataset",
     "load_wind_field", "load_winds", "observation_levels_km", "open_wind_dataset", "resolve_wind_path", "truth_grid_km",
 ]

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Iterable
 
 import numpy as np
 
-from rlhab import __version__
+from rlhab.version import __version__
 from rlhab.store import sha256_file
 from rlhab.winds.era5.errors import CdsError
 from rlhab.winds.era5.request import DATASET, Era5Output, Era5Part, Era5Plan
