@@ -5,7 +5,7 @@ from __future__ import annotations
 import typer
 
 from rlhab import __version__
-from rlhab.cli import baseline, bench, evaluate, fetch, profile, report, train, winds
+from rlhab.cli import baseline, bench, evaluate, fetch, profile, report, sweep, train, winds
 
 app = typer.Typer(
     name="rlhab",
@@ -15,7 +15,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-for module in (fetch, winds, train, evaluate, baseline, report, bench, profile):
+for module in (fetch, winds, train, evaluate, baseline, sweep, report, bench, profile):
     module.register(app)
 
 

@@ -1,0 +1,162 @@
+"""Running trials: one trial in a process, and the two executors (in-process, and Ray tasks).
+
+A trial counts its start in its attempts file, runs its job with one torch thread (and, in a Ray
+worker, one BLAS/OpenMP thread, set in the worker's environment before numpy loads), and reports
+done or failed. A user error (RlhabError) is the trial's failure, reported once; a worker that
+dies (killed, out of memory, node lost) is Ray's to retry, and the retry resumes the run folder.
+Ray is imported only here, inside `execute_ray`, so rlhab works without it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+from rlhab.errors import RlhabError
+from rlhab.store import Store
+from rlhab.sweep.jobs import run_job
+from rlhab.sweep.state import mark_attempt
+
+ONE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+# Ray's unix sockets live under <temp>/session_<date>_<time>_<pid>/sockets/ and a socket path may
+# not exceed ~107 bytes: a store deeper than this keeps Ray's temp folder in the system's instead
+_RAY_TEMP_MAX_CHARS = 40
+
+Task = dict[str, Any]  # one trial's arguments, as plain data that pickles to a Ray worker
+Outcome = dict[str, Any]  # {"status": "done" | "failed", "error": one line or None, "wall_s"}
+
+
+@contextlib.contextmanager
+def one_torch_thread() -> Iterator[None]:
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def run_trial(task: Task, train_outcome: Outcome | None = None) -> Outcome:
+    """Run one trial here; `train_outcome` (an evaluate trial's train trial) gates it."""
+    mark_attempt(Path(task["attempts_file"]))
+    if train_outcome is not None and train_outcome["status"] != "done":
+        return {"status": "failed", "error": "its train trial failed", "wall_s": 0.0}
+    t0 = time.perf_counter()
+    try:
+        with one_torch_thread():
+            run_job(task["job"], task["profile"], task["overrides"], task["seed"], task["episodes"], task["steps"],
+                    Path(task["run_dir"]), task["train_dir"] and Path(task["train_dir"]), Store(Path(task["store"])))  # fmt: skip
+    except RlhabError as err:
+        return {"status": "failed", "error": _one_line(str(err)), "wall_s": time.perf_counter() - t0}
+    return {"status": "done", "error": None, "wall_s": time.perf_counter() - t0}
+
+
+def _one_line(text: str) -> str:
+    lines = [ln.strip() for ln in str(text).splitlines() if ln.strip()]
+    return lines[0] if lines else "failed"
+
+
+def execute_inline(tasks: list[Task], started: Callable[[Task], None], ended: Callable[[Task, Outcome], None]) -> None:
+    """One trial after another in this process (tasks are ordered so a train precedes its evaluate)."""
+    outcomes: dict[str, Outcome] = {}
+    for task in tasks:
+        started(task)
+        try:
+            outcome = run_trial(task, outcomes.get(task["after"]) if task["after"] else None)
+        except Exception as err:  # a bug: recorded like any failure, the rest goes on
+            outcome = {"status": "failed", "error": _one_line(f"{type(err).__name__}: {err}"), "wall_s": 0.0}
+        outcomes[task["id"]] = outcome
+        ended(task, outcome)
+
+
+def ray_available() -> bool:
+    """Whether Ray can be imported (without importing it: it must first see `_start_ray`'s settings)."""
+    import importlib.util
+
+    return importlib.util.find_spec("ray") is not None
+
+
+def _ray_temp_dir(store: Store) -> Path:
+    temp = store.root.resolve() / "ray"
+    if len(str(temp)) > _RAY_TEMP_MAX_CHARS:
+        temp = Path(tempfile.gettempdir()) / f"rlhab-ray-{os.getuid()}"
+    temp.mkdir(parents=True, exist_ok=True)
+    return temp
+
+
+@contextlib.contextmanager
+def _environ(values: dict[str, str]) -> Iterator[None]:
+    """Set environment variables for what starts inside the block (Ray's processes inherit them)."""
+    before = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in before.items():
+            os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)
+
+
+def _start_ray(address: str | None, workers: int, store: Store) -> None:
+    """Join the cluster at `address`, or start a private local instance on 127.0.0.1."""
+    common = {"runtime_env": {"env_vars": ONE_THREAD_ENV}, "logging_level": logging.WARNING, "log_to_driver": False}
+    if address is not None:
+        with _environ({"RAY_USAGE_STATS_ENABLED": "0"}):
+            import ray
+
+            ray.init(address=address, **common)
+        return
+    spill = store.root.resolve() / "ray-spill"
+    spill.mkdir(parents=True, exist_ok=True)
+    # Ray resolves 127.0.0.1 to the machine's outward address (and listens on all interfaces)
+    # unless told this is a one-machine instance; Ray reads this when it is first imported
+    with _environ({"RAY_USAGE_STATS_ENABLED": "0", "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}):
+        import ray
+
+        ray.init(address="local", num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1",
+                 _temp_dir=str(_ray_temp_dir(store)), object_spilling_directory=str(spill), **common)  # fmt: skip
+
+
+def execute_ray(tasks: list[Task], address: str | None, workers: int, retries: int, store: Store,
+                ended: Callable[[Task, Outcome], None], poll: Callable[[], None]) -> None:  # fmt: skip
+    """Every trial as a Ray task (one CPU each); an evaluate task takes its train task's result as
+    an argument, so Ray runs it after. `poll` is called about once a second while tasks run (a
+    trial's start shows in its attempts file, written by the worker)."""
+    import ray
+
+    _start_ray(address, workers, store)
+    try:
+        remote = ray.remote(run_trial).options(num_cpus=1, max_retries=retries, retry_exceptions=False)
+        refs: dict[str, Any] = {}
+        for task in sorted(tasks, key=lambda t: t["after"] is not None):  # trains and baselines first
+            refs[task["id"]] = remote.remote(task, refs.get(task["after"])) if task["after"] in refs else remote.remote(task)
+        by_ref = {ref: next(t for t in tasks if t["id"] == tid) for tid, ref in refs.items()}
+        pending = list(by_ref)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1, timeout=1.0)
+            for ref in ready:
+                try:
+                    outcome = ray.get(ref)
+                except ray.exceptions.RayError as err:
+                    outcome = {"status": "failed", "error": _ray_error(err), "wall_s": 0.0}
+                ended(by_ref[ref], outcome)
+            poll()
+    finally:
+        ray.shutdown()
+
+
+def _ray_error(err: Exception) -> str:
+    import ray
+
+    if isinstance(err, ray.exceptions.RayTaskError):
+        cause = err.cause if getattr(err, "cause", None) is not None else err
+        if isinstance(cause, ray.exceptions.RayError) and cause is not err:
+            return _ray_error(cause)  # e.g. an evaluate whose train task died
+        return _one_line(f"{type(cause).__name__}: {cause}")
+    return _one_line(f"{type(err).__name__}: {err}")

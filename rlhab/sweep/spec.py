@@ -1,0 +1,156 @@
+"""What a sweep is: its arguments, checked, and the trials they expand to.
+
+A trial is one (profile, grid point, seed, job). Its run folder, relative to the sweep's folder,
+is ``<job>/<profile>[-<key>=<value>...]-seed<S>``, so the same arguments always name the same
+folders and an evaluate trial finds its train trial's folder under ``train/``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import yaml
+
+from rlhab.errors import RlhabError
+from rlhab.profile import load_profile
+
+JOBS = ("baseline", "train", "evaluate")
+_UNSAFE = re.compile(r"[^A-Za-z0-9._=-]+")
+
+
+def parse_seeds(text: str | Sequence[int]) -> tuple[int, ...]:
+    """'0-4' -> 0..4, '0,2,5' -> 0, 2, 5 (ranges and lists mix: '0-2,7'); or a list of ints."""
+    if not isinstance(text, str):
+        seeds = [int(s) for s in text]
+    else:
+        seeds = []
+        for part in text.replace(" ", "").split(","):
+            m = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
+            if not m or (m[2] is not None and int(m[2]) < int(m[1])):
+                raise RlhabError(f"seeds {text!r}: expected seeds like 0-4 or 0,2,5 (non-negative, ranges low-high)")
+            seeds += range(int(m[1]), int(m[2] if m[2] is not None else m[1]) + 1)
+    if not seeds or any(s < 0 for s in seeds):
+        raise RlhabError(f"seeds {text!r}: give at least one seed, each >= 0")
+    if len(set(seeds)) != len(seeds):
+        raise RlhabError(f"seeds {text!r}: a seed is given twice")
+    return tuple(seeds)
+
+
+def parse_jobs(text: str | Sequence[str]) -> tuple[str, ...]:
+    """'baseline,train,evaluate' (any subset; evaluate needs train), in the order of JOBS."""
+    items = [j.strip() for j in (text.split(",") if isinstance(text, str) else text) if j.strip()]
+    bad = [j for j in items if j not in JOBS]
+    if not items or bad:
+        raise RlhabError(f"jobs {','.join(items) or text!r}: allowed are {', '.join(JOBS)} (comma-separated)")
+    if "evaluate" in items and "train" not in items:
+        raise RlhabError("jobs: evaluate flies the sweep's own trained policies, so it needs train too")
+    return tuple(j for j in JOBS if j in items)
+
+
+def parse_grid_item(item: str) -> tuple[str, list[Any]]:
+    """'key=v1,v2' -> ('key', [v1, v2]), the values read as YAML like --set ('a=[16],[32,32]' works)."""
+    key, sep, raw = item.partition("=")
+    key = key.strip()
+    try:
+        values = yaml.safe_load(f"[{raw}]") if sep and key else None
+    except yaml.YAMLError:
+        values = None
+    if not isinstance(values, list) or not values:
+        raise RlhabError(f"grid {item}: expected key=value1,value2,... (e.g. grid agents=4,6,11)")
+    return key, values
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One job on one profile, grid point and seed."""
+
+    job: str
+    profile: str
+    seed: int
+    overrides: dict[str, Any] = field(default_factory=dict)  # the grid point's dotted keys
+
+    @property
+    def label(self) -> str:
+        point = "".join(f"-{k}={_slug(v)}" for k, v in self.overrides.items())
+        return f"{Path(self.profile).stem}{point}-seed{self.seed}"
+
+    @property
+    def run(self) -> str:
+        """The run folder, relative to the sweep's folder."""
+        return f"{self.job}/{self.label}"
+
+    @property
+    def train_run(self) -> str:
+        """The train trial's folder that an evaluate trial flies."""
+        return f"train/{self.label}"
+
+
+def _slug(value: Any) -> str:
+    text = value if isinstance(value, str) else json.dumps(value, separators=(",", ":"))
+    return _UNSAFE.sub("_", text).strip("_") or "_"
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A sweep's arguments, validated; `arguments()` is its identity in sweep.json."""
+
+    profiles: tuple[str, ...]
+    seeds: tuple[int, ...]
+    jobs: tuple[str, ...]
+    sets: dict[str, Any]
+    grid: dict[str, list[Any]]
+    episodes: int
+    steps: int | None
+
+    def arguments(self) -> dict[str, Any]:
+        return {"profiles": list(self.profiles), "seeds": list(self.seeds), "jobs": list(self.jobs), "sets": dict(self.sets),
+                "grid": {k: list(v) for k, v in self.grid.items()}, "episodes": self.episodes, "steps": self.steps}  # fmt: skip
+
+    def trials(self) -> list[Trial]:
+        """Every trial: per profile, grid point and seed, its jobs in the order of JOBS."""
+        points = [dict(zip(self.grid, values)) for values in itertools.product(*self.grid.values())]
+        return [Trial(job, p, s, point) for p in self.profiles for point in points for s in self.seeds for job in self.jobs]
+
+    def overrides(self, trial: Trial) -> dict[str, Any]:
+        """What a trial's profile is loaded with: the sweep's sets, then its grid point."""
+        return {**self.sets, **trial.overrides}
+
+
+def make_spec(
+    profiles: str | Sequence[str],
+    seeds: str | Sequence[int],
+    jobs: str | Sequence[str] = JOBS,
+    sets: Mapping[str, Any] | None = None,
+    grid: Mapping[str, Sequence[Any]] | None = None,
+    episodes: int = 100,
+    steps: int | None = None,
+) -> SweepSpec:
+    """Check a sweep's own arguments (a grid value is checked by its trial, which fails alone)."""
+    profiles = (profiles,) if isinstance(profiles, str) else tuple(profiles)
+    if not profiles or len(set(profiles)) != len(profiles):
+        raise RlhabError(f"profiles {', '.join(profiles) or '(none)'}: give one or more, each once")
+    if int(episodes) < 1:
+        raise RlhabError(f"episodes {episodes}: must be at least 1")
+    if steps is not None and int(steps) < 1:
+        raise RlhabError(f"steps {steps}: must be at least 1")
+    sets, grid = dict(sets or {}), {k: list(v) for k, v in (grid or {}).items()}
+    for key, values in grid.items():
+        if not key or not values:
+            raise RlhabError(f"grid {key}: give a dotted key and at least one value")
+        if len({json.dumps(v, sort_keys=True) for v in values}) != len(values):
+            raise RlhabError(f"grid {key}: a value is given twice")
+        if key in sets:
+            raise RlhabError(f"grid {key}: also given in sets; give it in one of them")
+    for p in profiles:
+        load_profile(p, sets)  # a bad profile or set value fails every trial: refuse it now
+    spec = SweepSpec(profiles, parse_seeds(seeds), parse_jobs(jobs), sets, grid, int(episodes), None if steps is None else int(steps))
+    runs = [t.run for t in spec.trials()]
+    if len(set(runs)) != len(runs):
+        dup = next(r for r in runs if runs.count(r) > 1)
+        raise RlhabError(f"profiles/grid: two trials would share the run folder {dup}; give values that differ in their letters and digits")
+    return spec
