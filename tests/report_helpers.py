@@ -49,16 +49,22 @@ def make_run(store: Store, winds, profile, controller, kind: str, seed: int = 0,
 
 def make_train_run(store: Store, profile, rows: int = 30) -> Path:
     """A training run folder with a metrics.csv in the contract's columns (curves rising linearly)."""
-    run_dir = store.new_run_dir("train", Path(profile.name).stem)
+    return write_train_run(store.new_run_dir("train", Path(profile.name).stem), profile, rows=rows)
+
+
+def write_train_run(run_dir: Path, profile, seed: int = 0, rows: int = 30, offset: float = 0.0) -> Path:
+    """A training run folder of `seed` in `run_dir`: metrics.csv rising linearly (group TWR
+    0.3 + 0.02 k + offset at row k, evaluations every 10th row), run.json saying finished."""
+    run_dir.mkdir(parents=True, exist_ok=True)
     cols = METRICS_COLUMNS
     lines = []
     for k in range(rows):
         row = {c: "" for c in cols}
         row.update({"env_steps": str(1000 * (k + 1)), "episodes": str(k), "wall_s": str(k),
-                    "charts/episode_reward": str(100.0 + 10 * k), "charts/group_twr": str(0.3 + 0.02 * k),
+                    "charts/episode_reward": str(100.0 + 10 * k), "charts/group_twr": str(0.3 + 0.02 * k + offset),
                     "charts/separation_ratio": str(0.2 + 0.01 * k), "charts/epsilon": str(1.0 - k / rows)})  # fmt: skip
         if k % 10 == 9:
-            row.update({"eval/episode_reward": str(120.0 + 10 * k), "eval/group_twr": str(0.35 + 0.02 * k), "eval/separation_ratio": str(0.25 + 0.01 * k)})
+            row.update({"eval/episode_reward": str(120.0 + 10 * k), "eval/group_twr": str(0.35 + 0.02 * k + offset), "eval/separation_ratio": str(0.25 + 0.01 * k)})
         lines.append(row)
     with open(run_dir / "metrics.csv", "w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, fieldnames=cols)
@@ -66,8 +72,19 @@ def make_train_run(store: Store, profile, rows: int = 30) -> Path:
         w.writerows(lines)
     atomic_write_text(run_dir / "profile.yaml", profile.to_yaml())
     winds = {"forecast": profile.winds.forecast, "truth": profile.winds.truth}
-    write_train_meta(run_dir, {**run_header("train", "qmix", profile.name, profile.agents, 0, rows, winds, "2025-01-01T00:00:00+00:00"), "status": "finished"})
+    write_train_meta(run_dir, {**run_header("train", "qmix", profile.name, profile.agents, seed, rows, winds, "2025-01-01T00:00:00+00:00"), "status": "finished"})
     return run_dir
+
+
+def write_valued_run(run_dir: Path, kind: str, controller: str, profile, traj, values: dict[str, list[float]], meta: dict | None = None) -> Path:
+    """A run folder of real trajectories whose episode rows carry the given metric values, episode
+    by episode (the other metrics are the rollout's): hand-checkable numbers for the report."""
+    rows = episode_metrics(traj, profile)
+    for metric, vs in values.items():
+        assert len(vs) == len(rows), (metric, len(vs), len(rows))
+        for row, v in zip(rows, vs):
+            row[metric] = float(v)
+    return write_run(run_dir, kind, controller, profile, traj, rows, meta)
 
 
 def read_csv(path: Path) -> list[dict]:

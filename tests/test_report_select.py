@@ -119,9 +119,16 @@ def test_default_takes_the_newest_run_of_each_profile_and_controller(pool, winds
     assert len(team.keys) == 4
 
 
-def test_two_runs_of_one_controller_and_profile_are_refused(pool):
-    with pytest.raises(RlhabError, match="both evaluate runs of qmix"):
-        select_runs(pool[0], specs(pool, "base", "qmix", "qmix_seed1"))
+def test_two_runs_of_one_controller_profile_and_seed_are_refused(pool):
+    with pytest.raises(RlhabError, match="both evaluate runs of qmix .* with seed 0"):
+        select_runs(pool[0], specs(pool, "base", "qmix", "qmix_eps2_5"))
+
+
+def test_runs_of_one_controller_with_other_seeds_are_pooled_one_team_per_seed(pool):
+    sel = select_runs(pool[0], specs(pool, "base", "qmix", "qmix_seed1"))
+    assert sel.pooled and [(t.seed, t.controllers) for t in sel.teams] == [(0, ["baseline", "qmix"]), (1, ["qmix"])]
+    (line,) = sel.missing  # seed 1 has no baseline: the command that flies its episodes
+    assert "no baseline run for six_agents.yaml (3 agents)" in line and "--seed 1" in line
 
 
 def test_an_empty_store_says_what_to_run(tmp_path):

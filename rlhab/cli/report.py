@@ -16,14 +16,16 @@ def register(app: typer.Typer) -> None:
     def report(
         more_runs: Optional[list[str]] = typer.Argument(None, metavar="RUN", help="more runs, after --runs (--runs A B C)"),
         compare: str = typer.Option(..., "--compare", help="the reference controller every other one is compared with (baseline)"),
-        runs: Optional[list[str]] = typer.Option(None, "--runs", help="run folders or names to use (default: the newest run of each profile and controller in the store)"),
+        runs: Optional[list[str]] = typer.Option(None, "--runs", help="run folders or names to use (default: the newest run of each profile and controller in the store); several seeds of one controller and profile are pooled"),
+        sweep: Optional[Path] = typer.Option(None, "--sweep", help="a sweep folder (rlhab sweep --out DIR): its finished trials' runs, pooled over seeds"),
         out: Optional[Path] = typer.Option(None, "--out", help="report folder (default: a new one under the store's reports/)"),
         episodes_shown: int = typer.Option(4, "--episodes-shown", help="episodes drawn side by side in the trajectory figures"),
         bootstrap: int = typer.Option(10_000, "--bootstrap", help="bootstrap resamples for the confidence intervals"),
         seed: int = typer.Option(0, "--seed", help="seed of the bootstrap resampling"),
         grid_km: float = typer.Option(5.0, "--grid-km", help="cell size of the coverage heatmaps"),
     ) -> None:
-        """Compare controllers on identical episodes: summary table, figures (PNG + SVG), CSVs, report.html."""
+        """Compare controllers on identical episodes: summary table, figures (PNG + SVG), CSVs, report.html.
+        Runs of several seeds (a sweep's) are pooled: mean over seeds with 95 % intervals, per-seed rows."""
         from rich import box
         from rich.table import Table
 
@@ -38,9 +40,9 @@ def register(app: typer.Typer) -> None:
         with err_console.status("report: reading runs") as status:
             result = compare_report(
                 Store.default(), out, specs or None, compare, episodes_shown, bootstrap, seed, grid_km,
-                progress=lambda stage: status.update(f"report: {stage}"),
+                progress=lambda stage: status.update(f"report: {stage}"), sweep=sweep,
             )
-        for t in result.tables:
+        for t in [*result.tables, *result.seed_tables]:
             table = Table(title=t.title, title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False, collapse_padding=True)
             for k, col in enumerate(t.columns):
                 if k == 0:

@@ -3,7 +3,9 @@
     DIR/report.html          self-contained page (figures embedded), written last
     DIR/<figure>.png, .svg   every figure in both formats, for papers
     DIR/summary.csv          mean, median, quartiles of every metric per team and controller
+                             (runs of several seeds: per seed and pooled, with 95 % intervals)
     DIR/paired.csv           controller - reference per metric on identical episodes, bootstrap CI
+                             (several seeds: per seed and pooled, with P(controller > reference))
     DIR/episodes.csv         every compared episode's row, with its team, controller and run
     DIR/report.json          what was compared: runs per team, issues, missing runs, settings
 
@@ -13,24 +15,28 @@ report.html present means the report is complete.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from rlhab.version import __version__
-from rlhab.errors import RlhabError
+from rlhab.errors import RlhabError, StoreError
 from rlhab.metrics import coverage_heatmap
 from rlhab.report import figures as F
 from rlhab.report.html import report_html
 from rlhab.report.labels import METRICS, controller_name
+from rlhab.report.pooled import (
+    POOLED_PAIRED_COLUMNS, POOLED_SUMMARY_COLUMNS, curve_band, pooled_paired_rows, pooled_summary_rows, pooled_tables, pools,
+)
 from rlhab.report.select import Selection, Team, select_runs
 from rlhab.report.tables import (
     PAIRED_COLUMNS, SUMMARY_COLUMNS, DisplayTable, display_tables, episode_rows, paired_rows, summary_rows,
 )
 from rlhab.runs import csv_text
 from rlhab.store import Store, atomic_write_bytes, atomic_write_json, atomic_write_text, new_stamped_dir, utc_now
+from rlhab.sweep.state import load_sweep
 
 SCATTERS = (  # (file stem, y metric, title)
     ("twr_vs_separation", "separation_ratio_d", "Mean group TWR vs normalised separation ratio"),
@@ -52,6 +58,7 @@ class ReportResult:
     summary: list[dict]
     paired: list[dict]
     skipped: list[str]  # figures that could not be drawn, and why
+    seed_tables: list[DisplayTable] = field(default_factory=list)  # runs of several seeds: each seed's differences
 
 
 def default_report_dir(store: Store, reference: str) -> Path:
@@ -114,22 +121,52 @@ def _stem(name: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "-_" else "-" for ch in Path(name).stem).strip("-") or "profile"
 
 
+def _banded_learning_curves(selection: Selection, skipped: list[str]) -> F.RenderedFigure | None:
+    """Runs of several seeds: per team and controller, the mean over seeds of the learning curves in a min-max band."""
+    bands = []
+    for pool in pools(selection):
+        for c in pool.controllers(selection.reference):
+            logs = []
+            for team in pool.teams:
+                if c in team.train_runs:
+                    try:
+                        logs.append(team.train_runs[c].metrics())
+                    except RlhabError as err:
+                        skipped.append(f"learning curve of {team.label}, seed {team.seed}: {err}")
+            if logs:
+                bands.append(curve_band(f"{pool.label}, {controller_name(c)}", logs))
+    if not bands:
+        return None
+    return F.render(
+        F.learning_curves_banded(bands), "learning_curves", "Learning curves, mean over seeds",
+        "Training episode reward, mean group TWR and separation ratio (the reward's form, d / (R/√N) capped at 1) "
+        "against environment steps: solid line the mean over training seeds of each seed's moving average, dashed "
+        "markers the mean of the greedy policy on held-out evaluation episodes; bands run from the lowest to the "
+        "highest seed (min–max: with 3–5 seeds a bootstrap band would say no more than the range), on the steps "
+        "every seed reached.",
+    )
+
+
 def build_figures(selection: Selection, shown_episodes: int, grid_km: float, progress: Callable[[str], None]) -> tuple[list[F.RenderedFigure], list[str]]:
     """Every figure the runs allow, and a line for each one that could not be drawn."""
     figs: list[F.RenderedFigure] = []
     skipped: list[str] = []
     ref = selection.reference
     teams = selection.teams
+    shown = [pool.teams[0] for pool in pools(selection)] if selection.pooled else teams  # a seed's episodes per team
 
     progress("learning curves")
+    banded = _banded_learning_curves(selection, skipped) if selection.pooled else None
     curves = []
-    for team in teams:
+    for team in [] if selection.pooled else teams:
         for c, train in team.train_runs.items():
             try:
                 curves.append(F.Curve(f"{team.label}, {controller_name(c)}", train.metrics()))
             except RlhabError as err:
                 skipped.append(f"learning curve of {team.label}: {err}")
-    if curves:
+    if banded is not None:
+        figs.append(banded)
+    elif curves:
         figs.append(F.render(
             F.learning_curves(curves), "learning_curves", "Learning curves",
             "Training episode reward, mean group TWR and separation ratio (the reward's form, d / (R/√N) capped at 1) "
@@ -148,7 +185,7 @@ def build_figures(selection: Selection, shown_episodes: int, grid_km: float, pro
             f"One point per episode; colour: controller, marker: team size ({sizes} agents); y: {METRICS[metric].label}.",
         ))
 
-    for team in teams:
+    for team in shown:
         progress(f"trajectories, {team.label}")
         try:
             figs.append(_trajectory_figure(team, ref, shown_episodes, grid_km))
@@ -165,7 +202,7 @@ def build_figures(selection: Selection, shown_episodes: int, grid_km: float, pro
         f"to the {R:g} km circle, for {', '.join(str(n) for n in VORONOI_TEAM_SIZES)} agents.",
     ))
 
-    with_ref = [t for t in teams if ref in t.runs and t.runs[ref].kind == "baseline"]
+    with_ref = [t for t in shown if ref in t.runs and t.runs[ref].kind == "baseline"]
     if with_ref:
         team = min(with_ref, key=lambda t: abs(t.agents - 6))  # the paper shows 6 agents
         progress(f"partitions over time, {team.label}")
@@ -188,8 +225,10 @@ def compare_report(
     seed: int = 0,
     grid_km: float = 5.0,
     progress: Callable[[str], None] | None = None,
+    sweep: Path | None = None,
 ) -> ReportResult:
-    """Build the whole comparison report into `out_dir` (default: a new folder under the store's reports/)."""
+    """Build the whole comparison report into `out_dir` (default: a new folder under the store's reports/),
+    from the runs given and the finished trials of the sweep folder `sweep`."""
     if shown_episodes < 1:
         raise RlhabError(f"shown_episodes {shown_episodes}: must be at least 1", param="shown_episodes")
     if resamples < 100:
@@ -198,10 +237,19 @@ def compare_report(
         raise RlhabError(f"grid_km {grid_km}: must be > 0", param="grid_km")
     progress = progress or (lambda stage: None)
     progress("reading runs")
-    selection = select_runs(store, run_specs, reference)
-    summary = summary_rows(selection.teams)
-    paired = paired_rows(selection.teams, reference, resamples=resamples, seed=seed)
-    tables = display_tables(selection.teams, summary, paired, reference)
+    trial_specs, unfinished = sweep_run_specs(sweep) if sweep is not None else ([], [])
+    selection = select_runs(store, [*(run_specs or []), *trial_specs] or None, reference)
+    selection.missing.extend(unfinished)
+    seed_tables: list[DisplayTable] = []
+    if selection.pooled:
+        pool_list = pools(selection)
+        summary = pooled_summary_rows(pool_list, reference, resamples=resamples, seed=seed)
+        paired = pooled_paired_rows(pool_list, reference, resamples=resamples, seed=seed)
+        tables, seed_tables = pooled_tables(pool_list, summary, paired, reference)
+    else:
+        summary = summary_rows(selection.teams)
+        paired = paired_rows(selection.teams, reference, resamples=resamples, seed=seed)
+        tables = display_tables(selection.teams, summary, paired, reference)
     figs, skipped = build_figures(selection, shown_episodes, grid_km, progress)
 
     progress("writing")
@@ -215,8 +263,8 @@ def compare_report(
         atomic_write_text(out / f"{f.name}.svg", f.svg)
         files += [out / f"{f.name}.png", out / f"{f.name}.svg"]
     csvs = {
-        "summary.csv": csv_text(summary, SUMMARY_COLUMNS),
-        "paired.csv": csv_text(paired, PAIRED_COLUMNS),
+        "summary.csv": csv_text(summary, POOLED_SUMMARY_COLUMNS if selection.pooled else SUMMARY_COLUMNS),
+        "paired.csv": csv_text(paired, POOLED_PAIRED_COLUMNS if selection.pooled else PAIRED_COLUMNS),
         "episodes.csv": csv_text(episode_rows(selection.teams), ["team", "agents", "profile", "controller", "run", "episode", "seed", "start_time"]),
     }
     for name, text in csvs.items():
@@ -233,6 +281,8 @@ def compare_report(
         "distance of the balloons inside over D = 2R, so team sizes compare. Areas on a "
         f"{grid_km:g} km grid. TWR and coverage over time are shown in percent; the CSV files keep fractions.",
     ]
+    if selection.pooled:
+        method += pooled_method(resamples, seed)
     manifest = {
         "rlhab_version": __version__,
         "created": utc_now(),
@@ -250,13 +300,52 @@ def compare_report(
         "skipped_figures": skipped,
         "figures": [f.name for f in figs],
     }
+    if selection.pooled:
+        for entry, team in zip(manifest["teams"], selection.teams):
+            entry["seed"] = team.seed
+        manifest["pooled"] = {"interval": "two-stage bootstrap: seeds, then episodes within each seed", "learning_curve_band": "min-max over seeds"}
+    if sweep is not None:
+        manifest["sweep"] = str(Path(sweep).expanduser().resolve())
     atomic_write_json(out / "report.json", manifest)
     files.append(out / "report.json")
     html = report_html(
         "rlhab: " + " and ".join([controller_name(reference), *[controller_name(c) for c in others]]) + " compared",
-        selection, tables, figs, method, utc_now(), __version__, list(csvs), skipped,
+        selection, tables, figs, method, utc_now(), __version__, list(csvs), skipped, seed_tables,
     )
     html_path = out / "report.html"
     atomic_write_text(html_path, html)
     files.append(html_path)
-    return ReportResult(out, html_path, files, selection, tables, summary, paired, skipped)
+    return ReportResult(out, html_path, files, selection, tables, summary, paired, skipped, seed_tables)
+
+
+def sweep_run_specs(sweep: Path) -> tuple[list[str], list[str]]:
+    """The run folders of a sweep's finished trials, and a line for each trial that is not finished."""
+    try:
+        state = load_sweep(sweep)
+    except StoreError as err:
+        raise StoreError(str(err), param="sweep") from None
+    if not state.done():
+        raise RlhabError(f"sweep {state.dir}: no finished trial yet ({len(state.trials)} trials)", param="sweep")
+    unfinished = []
+    for t in state.trials:
+        if t.status == "failed":
+            unfinished.append(f"sweep trial {t.run} failed ({t.error or 'no error recorded'}); not in the report")
+        elif t.status != "done":
+            unfinished.append(f"sweep trial {t.run} is {t.status}; not in the report (run the sweep's command again to finish it)")
+    return [str(state.path(t)) for t in state.done()], unfinished
+
+
+def pooled_method(resamples: int, seed: int) -> list[str]:
+    """How a report over several seeds pools them (the method list of the page)."""
+    return [
+        "Several training seeds: each seed's runs are paired as above (seed S: the baseline flies the episodes of seed S, "
+        "the policy trained with seed S flies the same ones). A pooled value is the mean over seeds of each seed's mean "
+        "over its episodes, so every seed weighs the same.",
+        "95 % intervals across seeds are a two-stage (stratified) percentile bootstrap of that mean: draw the seeds with "
+        f"replacement, then each drawn seed's episodes with replacement ({resamples:,} resamples, seed {seed}); the seed "
+        "stage carries training-seed luck, the episode stage the finite evaluation. A per-seed interval is its episodes' "
+        "bootstrap alone. Chosen over rliable's interquartile mean because with 3–5 seeds an IQM trims away most seeds, "
+        "and the episodes are paired within each seed, so the mean of paired differences is the natural statistic.",
+        "P(better) is the probability that the controller beats the reference on a paired episode (ties count half): per "
+        "seed the share of such episodes, pooled as its mean over seeds, with the same bootstrap.",
+    ]

@@ -196,6 +196,41 @@ def learning_curves(curves: list[Curve]):
     return fig
 
 
+@dataclass(frozen=True)
+class CurveBand:
+    """One controller's learning curves over seeds: column -> (env steps, mean, lowest, highest seed)."""
+
+    label: str
+    seeds: int
+    lines: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
+
+
+@_styled
+def learning_curves_banded(bands: list[CurveBand]):
+    """The panels of `learning_curves`, each line the mean over seeds in a band from the lowest to the highest seed."""
+    import matplotlib
+
+    fig = new_figure(6.0, 7.0)
+    axes = fig.subplots(len(LEARNING_PANELS), 1, sharex=True)
+    colors = matplotlib.colormaps["tab10"]
+    for k, band in enumerate(bands):
+        color = colors(k % 10)
+        for ax, (metric, label, scale) in zip(axes, LEARNING_PANELS):
+            for column, style, what in ((f"charts/{metric}", {"lw": 1.4}, "training, smoothed"),
+                                        (f"eval/{metric}", {"lw": 1.0, "ls": "--", "marker": "o", "ms": 3}, "greedy evaluation")):  # fmt: skip
+                if column not in band.lines:
+                    continue
+                steps, mean, lo, hi = band.lines[column]
+                ax.fill_between(steps / 1e6, lo * scale, hi * scale, color=color, alpha=0.18 if column.startswith("charts/") else 0.1, lw=0)
+                ax.plot(steps / 1e6, mean * scale, color=color, label=f"{band.label} ({what}, mean of {band.seeds} seeds)", **style)
+            ax.set_ylabel(label)
+            ax.grid(True, lw=0.4, alpha=0.5)
+    axes[-1].set_xlabel("environment steps (millions)")
+    if bands:
+        axes[0].legend(loc="best")
+    return fig
+
+
 # ---- trajectories and coverage heatmaps ---------------------------------------------------------
 @dataclass(frozen=True)
 class EpisodeView:

@@ -66,8 +66,10 @@ def report_html(
     version: str,
     csv_files: list[str],
     skipped: list[str],
+    seed_tables: list[DisplayTable] | None = None,
 ) -> str:
-    """The page: runs used, what was left out, summary tables, then the figures."""
+    """The page: runs used, what was left out, summary tables (over several seeds: pooled, then per
+    seed), then the figures."""
     out = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',
@@ -93,6 +95,9 @@ def report_html(
     for t in tables:
         out.append(f"<h3>{escape(t.title)}</h3>" + _table(t.columns, t.rows))
         out += [f'<p class="note">{escape(n)}</p>' for n in t.notes]
+    if seed_tables:
+        out.append("<h2>Per seed</h2>")
+        out += [f"<h3>{escape(t.title)}</h3>" + _table(t.columns, t.rows) for t in seed_tables]
     if csv_files:
         out.append('<p class="note">Tables as CSV: ' + ", ".join(f'<a href="{escape(f)}">{escape(f)}</a>' for f in csv_files) + ".</p>")
     out.append("<h2>Figures</h2>")

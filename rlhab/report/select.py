@@ -9,6 +9,9 @@ episodes every run of a team holds are compared; the others are counted and name
 
 Runs that do not pair are never mixed into a team: they are reported with the reason, and a
 controller that is missing altogether is named with the command that would produce it.
+
+Runs given of one controller and profile with different seeds (a sweep's) are pooled: one team
+per seed (`Team.seed`), `Selection.pooled` set; the report then pools the teams over seeds.
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ class Team:
     rows: dict[str, list[dict]]  # controller -> episode rows aligned with `keys`
     train_runs: dict[str, TrainRun] = field(default_factory=dict)  # controller -> training run (learning curves)
     notes: list[str] = field(default_factory=list)  # episodes left out, and why
+    seed: int | None = None  # the seed of its runs, when it is one seed of a pooled selection
 
     @property
     def label(self) -> str:
@@ -57,6 +61,7 @@ class Selection:
     issues: list[str]  # runs that were not compared, and why
     missing: list[str]  # controllers absent for a profile, with the command that makes them
     reference: str
+    pooled: bool = False  # some controller and profile came with several seeds: one team per seed
 
 
 def _flat(data: Any, prefix: str = "") -> dict[str, Any]:
@@ -186,8 +191,9 @@ def _train_run_for(ev: Run, trains: list[TrainRun]) -> TrainRun | None:
     return _latest_train(trains, ev, ev.controller)
 
 
-def _latest_train(trains: list[TrainRun], run: Run, controller: str | None = None) -> TrainRun | None:
-    same = [t for t in trains if _team_key(t) == _team_key(run) and (controller is None or t.controller == controller)]
+def _latest_train(trains: list[TrainRun], run: Run, controller: str | None = None, seed: int | None = None) -> TrainRun | None:
+    same = [t for t in trains if _team_key(t) == _team_key(run) and (controller is None or t.controller == controller)
+            and (seed is None or t.meta.get("seed") == seed)]  # fmt: skip
     return same[-1] if same else None
 
 
@@ -204,11 +210,11 @@ def select_runs(store: Store, run_specs: list[str] | None = None, reference: str
             (trains if isinstance(run, TrainRun) else runs).append(run)
         seen: dict[tuple, Run] = {}
         for run in runs:
-            k = (run.kind, run.controller, *_team_key(run))
+            k = (run.kind, run.controller, *_team_key(run), run.meta.get("seed"))
             if k in seen:
                 raise RlhabError(
                     f"run_specs: {seen[k].dir} and {run.dir} are both {run.kind} runs of {run.controller} for "
-                    f"{k[2]} ({k[3]} agents): give one per controller and profile", param="run_specs",
+                    f"{k[2]} ({k[3]} agents) with seed {k[4]}: give one per controller, profile and seed", param="run_specs",
                 )
             seen[k] = run
     else:
@@ -228,19 +234,27 @@ def select_runs(store: Store, run_specs: list[str] | None = None, reference: str
             "and `rlhab evaluate --run DIR` first"
         )
 
-    by_team: dict[tuple[str, int], dict[str, Run]] = {}
+    by_team: dict[tuple[str, int], list[Run]] = {}
     for r in compared:
-        by_team.setdefault(_team_key(r), {})[r.controller] = r
+        by_team.setdefault(_team_key(r), []).append(r)
+    pooled = any(len(rs) > len({r.controller for r in rs}) for rs in by_team.values())
+    groups = []  # (profile, agents, seed or None, controller -> run): a team each
+    for (name, agents), team_runs in sorted(by_team.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+        if not pooled:
+            groups.append((name, agents, None, {r.controller: r for r in team_runs}))
+            continue
+        for s in sorted({int(r.meta.get("seed", 0)) for r in team_runs}):
+            groups.append((name, agents, s, {r.controller: r for r in team_runs if int(r.meta.get("seed", 0)) == s}))
     teams: list[Team] = []
     missing: list[str] = []
-    for (name, agents), by_ctrl in sorted(by_team.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+    for name, agents, seed, by_ctrl in groups:
         ref = by_ctrl.get(reference)
         others = {c: r for c, r in by_ctrl.items() if c != reference}
         if ref is None:
             for c, r in others.items():
                 missing.append(f"no {reference} run for {name} ({agents} agents) to compare {c} with: run {baseline_command(r)}")
         if not others and ref is not None:
-            missing.append(f"no QMIX evaluation for {name} ({agents} agents): run {evaluate_command(ref, _latest_train(trains, ref))}")
+            missing.append(f"no QMIX evaluation for {name} ({agents} agents): run {evaluate_command(ref, _latest_train(trains, ref, seed=seed))}")
         members: dict[str, Run] = {}
         if ref is not None:
             members[reference] = ref
@@ -259,11 +273,11 @@ def select_runs(store: Store, run_specs: list[str] | None = None, reference: str
                     if why:
                         issues.append(f"{c} run {r.dir} does not pair with {first.controller} run {first.dir} ({name}): {'; '.join(why)}; not compared")
                         del members[c]
-        teams.append(_make_team(name, agents, members, trains))
-    return Selection(teams=teams, issues=issues, missing=missing, reference=reference)
+        teams.append(_make_team(name, agents, members, trains, seed))
+    return Selection(teams=teams, issues=issues, missing=missing, reference=reference, pooled=pooled)
 
 
-def _make_team(name: str, agents: int, members: dict[str, Run], trains: list[TrainRun]) -> Team:
+def _make_team(name: str, agents: int, members: dict[str, Run], trains: list[TrainRun], seed: int | None = None) -> Team:
     first = next(iter(members.values()))
     keys = [_key(r) for r in first.rows]
     for run in list(members.values())[1:]:
@@ -285,7 +299,8 @@ def _make_team(name: str, agents: int, members: dict[str, Run], trains: list[Tra
             if t is not None:
                 train_runs[c] = t
     for controller in dict.fromkeys(t.controller for t in trains):  # training not yet evaluated: curves all the same
-        t = None if controller in train_runs else _latest_train(trains, first, controller)
+        t = None if controller in train_runs else _latest_train(trains, first, controller, seed)
         if t is not None:
             train_runs[controller] = t
-    return Team(profile_name=name, agents=agents, profile=first.profile, runs=members, keys=keys, rows=rows, train_runs=train_runs, notes=notes)
+    return Team(profile_name=name, agents=agents, profile=first.profile, runs=members, keys=keys, rows=rows, train_runs=train_runs,
+                notes=notes, seed=seed)  # fmt: skip

@@ -21,7 +21,7 @@ PAIRED_COLUMNS = [
 ]
 
 
-def _values(rows: list[dict], metric: str) -> list[float]:
+def metric_values(rows: list[dict], metric: str) -> list[float]:
     return [float(r[metric]) if r.get(metric) is not None else float("nan") for r in rows]
 
 
@@ -31,7 +31,7 @@ def summary_rows(teams: list[Team]) -> list[dict]:
     for team in teams:
         for controller, rows in team.rows.items():
             for metric in METRIC_COLUMNS:
-                s = summarize(_values(rows, metric))
+                s = summarize(metric_values(rows, metric))
                 out.append({
                     "team": team.label, "agents": team.agents, "profile": team.profile_name, "controller": controller,
                     "run": str(team.runs[controller].dir), "metric": metric, "n": s.n, "mean": s.mean,
@@ -40,9 +40,9 @@ def summary_rows(teams: list[Team]) -> list[dict]:
     return out
 
 
-def bootstrap_seed(seed: int, team: Team, controller: str, metric: str) -> int:
-    """A seed per (team, controller, metric): intervals do not shift when other teams are added."""
-    return (int(seed) << 32) | zlib.crc32(f"{team.label}|{controller}|{metric}".encode("utf-8"))
+def bootstrap_seed(seed: int, team: Team, controller: str, metric: str, tag: str = "") -> int:
+    """A seed per (team, controller, metric[, tag]): intervals do not shift when other teams are added."""
+    return (int(seed) << 32) | zlib.crc32(f"{team.label}|{controller}|{metric}{'|' + tag if tag else ''}".encode("utf-8"))
 
 
 def paired_rows(teams: list[Team], reference: str, resamples: int = 10_000, level: float = 0.95, seed: int = 0) -> list[dict]:
@@ -56,7 +56,7 @@ def paired_rows(teams: list[Team], reference: str, resamples: int = 10_000, leve
             if controller == reference:
                 continue
             for metric in METRIC_COLUMNS:
-                a, b = _values(ref_rows, metric), _values(rows, metric)
+                a, b = metric_values(ref_rows, metric), metric_values(rows, metric)
                 d = paired_difference(a, b, resamples=resamples, level=level, seed=bootstrap_seed(seed, team, controller, metric))
                 out.append({
                     "team": team.label, "agents": team.agents, "profile": team.profile_name, "controller": controller,
