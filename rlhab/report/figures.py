@@ -166,18 +166,31 @@ LEARNING_PANELS = (
 )
 
 
-@_styled
-def learning_curves(curves: list[Curve]):
-    """Episode reward, group TWR and separation ratio against environment steps, one colour per team."""
+def _learning_panels():
+    """The learning-curve figure, its panels (LEARNING_PANELS) and the colour map of its lines."""
     import matplotlib
 
     fig = new_figure(6.0, 7.0)
-    axes = fig.subplots(len(LEARNING_PANELS), 1, sharex=True)
-    colors = matplotlib.colormaps["tab10"]
+    return fig, fig.subplots(len(LEARNING_PANELS), 1, sharex=True), matplotlib.colormaps["tab10"]
+
+
+def _label_learning_panels(axes, legend: bool) -> None:
+    for ax, (_, label, _) in zip(axes, LEARNING_PANELS):
+        ax.set_ylabel(label)
+        ax.grid(True, lw=0.4, alpha=0.5)
+    axes[-1].set_xlabel("environment steps (millions)")
+    if legend:
+        axes[0].legend(loc="best")
+
+
+@_styled
+def learning_curves(curves: list[Curve]):
+    """Episode reward, group TWR and separation ratio against environment steps, one colour per team."""
+    fig, axes, colors = _learning_panels()
     for k, curve in enumerate(curves):
         steps_m = curve.columns["env_steps"] / 1e6
         color = colors(k % 10)
-        for ax, (metric, label, scale) in zip(axes, LEARNING_PANELS):
+        for ax, (metric, _, scale) in zip(axes, LEARNING_PANELS):
             train = curve.columns.get(f"charts/{metric}")
             if train is not None and np.isfinite(train).any():
                 ok = np.isfinite(train)
@@ -188,11 +201,7 @@ def learning_curves(curves: list[Curve]):
             if ev is not None and np.isfinite(ev).any():
                 ok = np.isfinite(ev)
                 ax.plot(steps_m[ok], ev[ok] * scale, color=color, lw=1.0, ls="--", marker="o", ms=3, label=f"{curve.label} (greedy evaluation)")
-            ax.set_ylabel(label)
-            ax.grid(True, lw=0.4, alpha=0.5)
-    axes[-1].set_xlabel("environment steps (millions)")
-    if curves:
-        axes[0].legend(loc="best")
+    _label_learning_panels(axes, bool(curves))
     return fig
 
 
@@ -208,14 +217,10 @@ class CurveBand:
 @_styled
 def learning_curves_banded(bands: list[CurveBand]):
     """The panels of `learning_curves`, each line the mean over seeds in a band from the lowest to the highest seed."""
-    import matplotlib
-
-    fig = new_figure(6.0, 7.0)
-    axes = fig.subplots(len(LEARNING_PANELS), 1, sharex=True)
-    colors = matplotlib.colormaps["tab10"]
+    fig, axes, colors = _learning_panels()
     for k, band in enumerate(bands):
         color = colors(k % 10)
-        for ax, (metric, label, scale) in zip(axes, LEARNING_PANELS):
+        for ax, (metric, _, scale) in zip(axes, LEARNING_PANELS):
             for column, style, what in ((f"charts/{metric}", {"lw": 1.4}, "training, smoothed"),
                                         (f"eval/{metric}", {"lw": 1.0, "ls": "--", "marker": "o", "ms": 3}, "greedy evaluation")):  # fmt: skip
                 if column not in band.lines:
@@ -223,11 +228,7 @@ def learning_curves_banded(bands: list[CurveBand]):
                 steps, mean, lo, hi = band.lines[column]
                 ax.fill_between(steps / 1e6, lo * scale, hi * scale, color=color, alpha=0.18 if column.startswith("charts/") else 0.1, lw=0)
                 ax.plot(steps / 1e6, mean * scale, color=color, label=f"{band.label} ({what}, mean of {band.seeds} seeds)", **style)
-            ax.set_ylabel(label)
-            ax.grid(True, lw=0.4, alpha=0.5)
-    axes[-1].set_xlabel("environment steps (millions)")
-    if bands:
-        axes[0].legend(loc="best")
+    _label_learning_panels(axes, bool(bands))
     return fig
 
 
