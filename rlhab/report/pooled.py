@@ -46,10 +46,6 @@ class Pool:
     def label(self) -> str:
         return self.teams[0].label
 
-    @property
-    def seeds(self) -> list[int]:
-        return [int(t.seed) for t in self.teams]
-
     def controllers(self, reference: str) -> list[str]:
         """Every controller of any seed, the reference first."""
         found = list(dict.fromkeys(c for t in self.teams for c in t.controllers))
