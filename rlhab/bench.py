@@ -93,11 +93,13 @@ def bench_train(min_seconds: float = 10.0, repeats: int = 1) -> dict:
 
 def bench_baseline(min_seconds: float = 1.0, repeats: int = 1, batch: int = 128) -> dict:
     """Voronoi/Lloyd baseline on six_agents.yaml: full 2,880-step episodes per minute, flown
-    (rollout: Lloyd every re-assignment + greedy control + sim + observations) and scored (metrics).
+    (rollout: Lloyd every re-assignment + greedy control + sim + observations) and scored (metrics);
+    and flown by the lookahead planner (`baseline.controller: lookahead`, its default settings).
 
-    Quick runs (min_seconds < 1) time a tenth of an episode and scale to full episodes.
+    Quick runs (min_seconds < 1) time a tenth of an episode and scale to full episodes; the
+    lookahead, whose cost per step is the same all episode long, is timed on a tenth (quick: a fortieth).
     """
-    from rlhab.baseline import VoronoiController
+    from rlhab.controllers import make_controller
     from rlhab.metrics import episode_metrics
     from rlhab.profile import load_profile
     from rlhab.rollout import rollout
@@ -106,16 +108,21 @@ def bench_baseline(min_seconds: float = 1.0, repeats: int = 1, batch: int = 128)
     full = profile.episode.steps
     steps = full if min_seconds >= 1.0 else max(1, full // 10)
     timed = load_profile(profile, {"episode.steps": steps})
-    fly, score = [], []
+    fly, score, plan = [], [], []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        traj = rollout(timed, winds, VoronoiController(timed), 0, range(batch), batch_size=batch)
+        traj = rollout(timed, winds, make_controller("greedy", timed), 0, range(batch), batch_size=batch)
         t1 = time.perf_counter()
         episode_metrics(traj, timed)
         t2 = time.perf_counter()
         episodes = batch * steps / full  # in full-length episodes
         fly.append(60.0 * episodes / (t1 - t0))
         score.append(60.0 * episodes / (t2 - t1))
+        short = max(1, full // (10 if min_seconds >= 1.0 else 40))
+        planned = load_profile(profile, {"episode.steps": short, "baseline.controller": "lookahead"})
+        t3 = time.perf_counter()
+        rollout(planned, winds, make_controller("lookahead", planned), 0, range(batch), batch_size=batch)
+        plan.append(60.0 * batch * short / full / (time.perf_counter() - t3))
     fly_rate, score_rate = float(np.median(fly)), float(np.median(score))
     return {
         "baseline_agents": profile.agents,
@@ -124,6 +131,7 @@ def bench_baseline(min_seconds: float = 1.0, repeats: int = 1, batch: int = 128)
         "baseline_episodes_per_min": fly_rate,
         "baseline_metrics_episodes_per_min": score_rate,
         "baseline_end_to_end_episodes_per_min": 1.0 / (1.0 / fly_rate + 1.0 / score_rate),
+        "lookahead_episodes_per_min": float(np.median(plan)),
     }
 
 

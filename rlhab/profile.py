@@ -105,9 +105,30 @@ class Dynamics(_Section):
         return v
 
 
+class LookaheadSection(_Section):
+    """The receding-horizon planner (`rlhab.controllers.lookahead`); defaults chosen by measurement (CHANGELOG)."""
+
+    horizon_h: float = Field(4.0, gt=0.0, le=48.0, description="hours each plan looks ahead")
+    replan_interval_steps: int = Field(120, ge=1, le=10_000, description="steps between plans")
+    segments: int = Field(3, ge=1, le=4, description="target altitudes a plan holds in turn, each for horizon / segments")
+    altitudes: int = Field(6, ge=2, le=64, description="target altitudes per segment, evenly spaced over the band (plans: altitudes ** segments + 3)")
+    plan_step_s: float = Field(600.0, gt=0.0, le=3600.0, description="time step of the planning model")
+    objective: Literal["waypoint", "team"] = "waypoint"
+
+    @model_validator(mode="after")
+    def _size(self) -> "LookaheadSection":
+        if self.altitudes**self.segments > 4096:
+            raise ValueError(
+                f"altitudes ** segments = {self.altitudes**self.segments} plans per balloon is too many (at most 4096)"
+            )
+        return self
+
+
 class BaselineSection(_Section):
     """Voronoi/Lloyd waypoints + greedy forecast-only altitude control."""
 
+    controller: Literal["greedy", "lookahead"] = Field("greedy", description="what flies the waypoints: greedy heading or the lookahead planner")
+    lookahead: LookaheadSection = LookaheadSection()
     lloyd_iterations: int = Field(20, ge=0, le=1000)
     reassign_interval_steps: int = Field(10, ge=1, description="steps between waypoint re-assignments")
     hysteresis_deg: float = Field(15.0, ge=0.0, le=180.0, description="a new target altitude must head this much better")

@@ -152,7 +152,7 @@ def test_cli_prints_the_summary_and_writes_the_report(built, monkeypatch, tmp_pa
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["--compare", "qmix"], "--compare qmix: only 'baseline'"),
+        (["--compare", "qmix"], "--compare qmix: the reference controller is one of baseline, lookahead"),
         (["--compare", "baseline", "--runs", "no-such-run"], "--runs no-such-run: no such run folder"),
         (["--compare", "baseline", "--bootstrap", "5"], "--bootstrap 5: use at least 100"),
     ],

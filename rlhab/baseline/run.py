@@ -63,7 +63,7 @@ def run_baseline(
     if started is not None:
         started(run_dir, episodes * profile.episode.steps)
     t0 = time.perf_counter()
-    controller = make_controller("greedy", profile)
+    controller = make_controller(profile.baseline.controller, profile)
     traj = rollout(profile, winds, controller, seed, range(episodes), batch_size, progress, checkpoint_dir=partial_dir(run_dir))
     rows = episode_metrics(traj, profile, grid_km)
     wall_s = time.perf_counter() - t0

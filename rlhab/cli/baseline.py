@@ -1,4 +1,4 @@
-"""`rlhab baseline`: fly the Voronoi/Lloyd baseline over seeded episodes and write a run folder."""
+"""`rlhab baseline`: fly the Voronoi/Lloyd baseline (greedy or lookahead) over seeded episodes and write a run folder."""
 
 from __future__ import annotations
 
@@ -33,21 +33,24 @@ def register(app: typer.Typer) -> None:
         batch_size: int = typer.Option(128, "--batch-size", help="episodes simulated at once (results do not depend on it)"),
         grid_km: float = typer.Option(5.0, "--grid-km", help="cell size of the coverage metrics' grid"),
         animate: Optional[Path] = typer.Option(None, "--animate", help="also write episode 0 as an animated GIF (e.g. out.gif)"),
+        controller: Optional[str] = typer.Option(None, "--controller", help="greedy or lookahead (shortcut for --set baseline.controller=...)"),
     ) -> None:
-        """Voronoi partition + Lloyd's relaxation waypoints with greedy forecast-only altitude control."""
+        """Voronoi partition + Lloyd's relaxation waypoints with forecast-only altitude control (greedy or lookahead)."""
         from rich.progress import Progress
 
         from rlhab.baseline import run_baseline
 
-        prof = load_profile_cli(profile, set_)
+        sets = [*(set_ or []), *([f"baseline.controller={controller}"] if controller is not None else [])]
+        prof = load_profile_cli(profile, sets)
         check_gif(animate)
         run_dir: list[Path] = []
         with Progress(*progress_columns(), console=err_console, transient=True) as bar:
-            task = bar.add_task(f"baseline {prof.agents} agents: loading winds", total=None)
+            name = prof.baseline.controller
+            task = bar.add_task(f"{name} {prof.agents} agents: loading winds", total=None)
 
             def started(folder: Path, total: int) -> None:
                 run_dir.append(folder)
-                bar.update(task, total=total, description=f"baseline {prof.agents} agents (episode-steps)")
+                bar.update(task, total=total, description=f"{name} {prof.agents} agents (episode-steps)")
 
             try:
                 result = run_baseline(
@@ -59,7 +62,7 @@ def register(app: typer.Typer) -> None:
                     err_console.print(f"finished batches are kept; rerun with --out {run_dir[0]} to resume", highlight=False)
                 raise
 
-        console.print(f"baseline: {prof.name}, {prof.agents} agents, {episodes} episodes of seed {result.rows[0]['seed']}", highlight=False)
+        console.print(f"baseline ({name}): {prof.name}, {prof.agents} agents, {episodes} episodes of seed {result.rows[0]['seed']}", highlight=False)
         print_summary(result.summary)
         rate = 60.0 * episodes / result.wall_s if result.wall_s > 0 else float("inf")
         console.print(f"{result.wall_s:.1f} s ({rate:.0f} episodes/min); run written to {result.run_dir}", highlight=False)

@@ -1,4 +1,4 @@
-"""`rlhab report --compare baseline`: the paper's comparison as figures, tables and an HTML page."""
+"""`rlhab report --compare baseline|lookahead`: the paper's comparison as figures, tables and an HTML page."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ def register(app: typer.Typer) -> None:
     @guarded
     def report(
         more_runs: Optional[list[str]] = typer.Argument(None, metavar="RUN", help="more runs, after --runs (--runs A B C)"),
-        compare: str = typer.Option(..., "--compare", help="the reference controller every other one is compared with (baseline)"),
+        compare: str = typer.Option(..., "--compare", help="the reference controller every other one is compared with: baseline (greedy) or lookahead"),
         runs: Optional[list[str]] = typer.Option(None, "--runs", help="run folders or names to use (default: the newest run of each profile and controller in the store)"),
         out: Optional[Path] = typer.Option(None, "--out", help="report folder (default: a new one under the store's reports/)"),
         episodes_shown: int = typer.Option(4, "--episodes-shown", help="episodes drawn side by side in the trajectory figures"),
@@ -28,10 +28,11 @@ def register(app: typer.Typer) -> None:
         from rich.table import Table
 
         from rlhab.report.compare import compare_report
+        from rlhab.report.labels import REFERENCES
         from rlhab.store import Store
 
-        if compare != "baseline":
-            fail(f"--compare {compare}: only 'baseline' is a reference controller (every evaluation is compared with it)")
+        if compare not in REFERENCES:
+            fail(f"--compare {compare}: the reference controller is one of {', '.join(REFERENCES)} (every other run is compared with it)")
         specs = [*(runs or []), *(more_runs or [])]
         if more_runs and not runs:
             fail(f"{more_runs[0]}: unexpected argument (list runs after --runs, e.g. --runs DIR1 DIR2)")

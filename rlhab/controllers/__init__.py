@@ -13,6 +13,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from rlhab.controllers.greedy import VoronoiController
+from rlhab.controllers.lookahead import LookaheadController
 from rlhab.controllers.policy import QMIXController
 from rlhab.errors import RlhabError
 from rlhab.observe import Observed
@@ -32,9 +33,10 @@ class Controller(Protocol):
     def extras(self) -> dict[str, np.ndarray]: ...
 
 
-# name -> factory; each documents its arguments (greedy: the profile; qmix: a policy and its fingerprint)
+# name -> factory; each documents its arguments (greedy, lookahead: the profile; qmix: a policy and its fingerprint)
 CONTROLLERS: dict[str, Callable[..., Controller]] = {
     "greedy": VoronoiController,
+    "lookahead": LookaheadController,
     "qmix": QMIXController,
 }
 
@@ -46,4 +48,4 @@ def make_controller(name: str, *args, **kwargs) -> Controller:
     return CONTROLLERS[name](*args, **kwargs)
 
 
-__all__ = ["CONTROLLERS", "Controller", "QMIXController", "VoronoiController", "make_controller"]
+__all__ = ["CONTROLLERS", "Controller", "LookaheadController", "QMIXController", "VoronoiController", "make_controller"]

@@ -24,6 +24,23 @@ from rlhab.views import ForecastView
 from rlhab.winds import ColumnCache
 
 
+def heading_miss_rad(view: ForecastView, wx_km: np.ndarray, wy_km: np.ndarray, cache: ColumnCache | None = None) -> np.ndarray:
+    """[E, A, L] angle in [0, pi] between the forecast ground heading at each observation level
+    and the way from each balloon to its waypoint (wx, wy) [E, A]."""
+    x, y = view.x_km, view.y_km
+    lat, _ = view.latlon(x, y)
+    uv, _ = view.forecast_column(view.time_s[:, None], x, y, cache)  # [E, A, L] complex, m/s
+    vx, vy = view.ground_velocity_kmps(uv.real, uv.imag, lat[..., None])
+    to_wp = (wx_km - x) + 1j * (wy_km - y)
+    return np.abs(np.angle((vx + 1j * vy) * np.conj(to_wp)[..., None]))
+
+
+def action_toward(target_km: np.ndarray, alt_km: np.ndarray, tolerance_km: float) -> np.ndarray:
+    """[E, A] int64: ascend or descend toward the target altitude, maintain within the tolerance."""
+    dz = target_km - alt_km
+    return np.where(dz > tolerance_km, ASCEND, np.where(dz < -tolerance_km, DESCEND, MAINTAIN)).astype(np.int64)
+
+
 class VoronoiController:
     """The greedy baseline (registered as ``greedy``); `name` is what run folders record."""
 
@@ -60,12 +77,7 @@ class VoronoiController:
             self._waypoints[due] = self.assign_waypoints(x[due], y[due])
         wx, wy = self._waypoints[..., 0], self._waypoints[..., 1]
 
-        lat, _ = view.latlon(x, y)
-        uv, _ = view.forecast_column(view.time_s[:, None], x, y, self._columns)  # [E, A, L] complex, m/s
-        vx, vy = view.ground_velocity_kmps(uv.real, uv.imag, lat[..., None])
-        heading = vx + 1j * vy
-        to_wp = (wx - x) + 1j * (wy - y)
-        miss = np.abs(np.angle(heading * np.conj(to_wp)[..., None]))  # [E, A, L] in [0, pi]
+        miss = heading_miss_rad(view, wx, wy, self._columns)
         best = np.argmin(miss, axis=-1)
         if self._level is None:
             self._level = best
@@ -74,14 +86,13 @@ class VoronoiController:
             better = np.take_along_axis(miss, best[..., None], axis=-1)[..., 0] < current - self.hysteresis_rad
             self._level = np.where(better, best, self._level)
         target_km = view.levels_km[self._level]
-        dz = target_km - alt
-        action = np.where(dz > self.tolerance_km, ASCEND, np.where(dz < -self.tolerance_km, DESCEND, MAINTAIN))
+        action = action_toward(target_km, alt, self.tolerance_km)
         self._extras = {
             "waypoint_x_km": wx.astype(np.float32),
             "waypoint_y_km": wy.astype(np.float32),
             "target_altitude_km": target_km.astype(np.float32),
         }
-        return action.astype(np.int64)
+        return action
 
     def extras(self) -> dict[str, np.ndarray]:
         return self._extras

@@ -36,9 +36,11 @@ METRICS: dict[str, MetricInfo] = {
     "episode_reward": MetricInfo("episode reward", "episode reward", 1.0, 0),
 }
 
-CONTROLLER_NAMES = {"baseline": "Baseline", "qmix": "QMIX", "vdn": "VDN", "none": "IQL"}
-CONTROLLER_COLORS = {"baseline": "#1f77b4", "qmix": "#d62728", "vdn": "#2ca02c", "none": "#9467bd"}
-_FALLBACK_COLORS = ("#ff7f0e", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
+CONTROLLER_NAMES = {"baseline": "Baseline", "lookahead": "Lookahead", "qmix": "QMIX", "vdn": "VDN", "none": "IQL"}
+CONTROLLER_COLORS = {"baseline": "#1f77b4", "lookahead": "#ff7f0e", "qmix": "#d62728", "vdn": "#2ca02c", "none": "#9467bd"}
+# the controllers `--compare` may take as the reference -> the `baseline.controller` that flies them
+REFERENCES = {"baseline": "greedy", "lookahead": "lookahead"}
+_FALLBACK_COLORS = ("#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
 TEAM_MARKERS = ("o", "^", "s", "D", "v", "P", "X", "*", "h", "<", ">")
 
 

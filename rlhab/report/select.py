@@ -23,6 +23,7 @@ import yaml
 
 from rlhab.errors import RlhabError, StoreError
 from rlhab.profile import Profile, load_profile
+from rlhab.report.labels import REFERENCES
 from rlhab.runs import Run, RunMeta, find_runs, load_run
 from rlhab.store import Store, validate_name
 
@@ -197,11 +198,13 @@ def _set_args(profile: Profile) -> list[str]:
     return out
 
 
-def baseline_command(run: Run) -> str:
-    """The `rlhab baseline` call (in backquotes) that flies the same episodes as `run`."""
+def baseline_command(run: Run, controller: str = "greedy") -> str:
+    """The `rlhab baseline` call (in backquotes) that flies the same episodes as `run` with `controller`."""
     n = len(run.rows) or int(run.meta.get("episodes", 100))
     episodes = sorted(int(r["episode"]) for r in run.rows)
     args = ["rlhab", "baseline", "--profile", run.profile.name, *_set_args(run.profile), "--episodes", str(n), "--seed", str(run.meta.get("seed", 0))]
+    if controller != "greedy":
+        args += ["--controller", controller]
     cmd = f"`{_shell(args)}`"
     if episodes and episodes != list(range(n)):
         cmd += f" (it flies episodes 0-{n - 1}; the {run.controller} run holds {_episode_span(run.rows)})"
@@ -301,7 +304,7 @@ def select_runs(store: Store, run_specs: list[str] | None = None, reference: str
         others = {c: r for c, r in by_ctrl.items() if c != reference}
         if ref is None:
             for c, r in others.items():
-                missing.append(f"no {reference} run for {name} ({agents} agents) to compare {c} with: run {baseline_command(r)}")
+                missing.append(f"no {reference} run for {name} ({agents} agents) to compare {c} with: run {baseline_command(r, REFERENCES.get(reference, 'greedy'))}")
         if not others and ref is not None:
             missing.append(f"no QMIX evaluation for {name} ({agents} agents): run {evaluate_command(ref, _latest_train(trains, ref))}")
         members: dict[str, Run] = {}
