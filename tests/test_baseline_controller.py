@@ -107,7 +107,7 @@ def test_the_registry_builds_controllers_by_name(winds6):
     profile = tiny_profile()
     assert isinstance(make_controller("greedy", profile), VoronoiController)
     assert set(CONTROLLERS) >= {"greedy", "qmix"}
-    with pytest.raises(RlhabError, match=r"controller 'nope' is not known \(allowed: greedy, qmix"):
+    with pytest.raises(RlhabError, match=r"controller 'nope' is not known \(allowed: greedy, lookahead, qmix"):
         make_controller("nope", profile)
 
 

@@ -14,13 +14,19 @@ from rlhab.cli.main import app
 from rlhab.controllers import CONTROLLERS, LookaheadController, VoronoiController, make_controller
 from rlhab.controllers.lookahead import predict
 from rlhab.observe import Observer
+from rlhab.profile import load_profile
+from rlhab.report.labels import controller_name
+from rlhab.report.select import select_runs
+from rlhab.report.tables import paired_rows
 from rlhab.rollout import rollout
 from rlhab.runs import load_run
 from rlhab.sim import Simulator
+from rlhab.store import Store
 from rlhab.views import ForecastView
 from rlhab.winds import Winds, observation_levels_km
 
 from baseline_helpers import tiny_profile, uniform_field
+from report_helpers import make_run, untrained_qmix
 from test_views import assert_blind
 
 STILL = {"dynamics.descend_mps": [-2.8, 0.0], "dynamics.maintain_mps": [0.0, 0.0], "dynamics.ascend_mps": [1.8, 0.0]}
@@ -41,7 +47,6 @@ def test_the_planner_sees_only_the_forecast_view(winds6):
         state = sim.step(state, planner.act(now, observed))
     assert_blind(planner, sim, state)
     # another truth changes nothing it decides on; another forecast does
-    now = view.at(state)
 
     def first_actions(winds):
         ctrl = LookaheadController(profile)
@@ -72,7 +77,7 @@ def test_predicted_positions_by_hand():
 
 def _fly(controller, profile, winds, x_km, y_km, alt_km):
     """One episode of seed 0 from a given start, flown step by step; the balloon's (x, y) [T + 1, 2]."""
-    sim, view = Simulator(profile, winds), None
+    sim = Simulator(profile, winds)
     view = ForecastView.of(sim)
     state = dataclasses.replace(sim.reset(0, [0]), x_km=np.array([[x_km]]), y_km=np.array([[y_km]]), alt_km=np.array([[alt_km]]))
     track = [(state.x_km[0, 0], state.y_km[0, 0])]
@@ -140,9 +145,28 @@ def test_the_cli_flies_the_planner_into_a_baseline_run_folder(shared_winds, tmp_
     ],
 )
 def test_a_bad_lookahead_setting_is_one_line_and_status_2(shared_winds, tmp_path, setting, culprit):
-    result = CliRunner().invoke(app, ["baseline", "--set", setting, "--controller", "lookahead", "--out", str(tmp_path / "run")]
-                                if not setting.startswith("baseline.controller") else ["baseline", "--set", setting, "--out", str(tmp_path / "run")])
+    result = CliRunner().invoke(app, ["baseline", "--set", setting, "--out", str(tmp_path / "run")])
     assert result.exit_code == 2
     lines = result.output.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error:") and culprit in lines[0], result.output
     assert not (tmp_path / "run").exists()
+
+
+def test_the_report_shows_every_controller_and_compares_with_either_reference(winds6, tmp_path):
+    store = Store(tmp_path / "home")
+    p = tiny_profile(**{"episode.steps": 40})
+    runs = {
+        "baseline": make_run(store, winds6, p, VoronoiController(p), "baseline"),
+        "lookahead": make_run(store, winds6, load_profile(p, {"baseline.controller": "lookahead"}), LookaheadController(p), "baseline"),
+        "qmix": make_run(store, winds6, p, untrained_qmix(p), "evaluate"),
+    }
+    for reference in ("baseline", "lookahead"):
+        sel = select_runs(store, [str(r) for r in runs.values()], reference)
+        (team,) = sel.teams
+        assert team.controllers[0] == reference and set(team.controllers) == set(runs) and not sel.issues
+        paired = paired_rows(sel.teams, reference, resamples=200)
+        assert {r["controller"] for r in paired} == set(runs) - {reference}
+    assert [controller_name(c) for c in runs] == ["Baseline", "Lookahead", "QMIX"]
+    # without a planner run, --compare lookahead names the command that makes one
+    sel = select_runs(store, [str(runs["baseline"]), str(runs["qmix"])], "lookahead")
+    assert any("no lookahead run" in m and "--controller lookahead" in m for m in sel.missing)

@@ -6,13 +6,16 @@ changes on the way. Every `replan_interval_steps` this planner instead takes eac
 Voronoi/Lloyd waypoint (greedy's), builds the same candidate plans for every balloon, and
 predicts where each plan would carry it over `horizon_h` hours:
 
-    a plan       S target altitudes, each held for horizon / S (``segments``), from
-                 ``altitudes`` evenly spaced over the band (all altitudes ** S sequences),
-                 plus: keep the target now flown, hold the current altitude, greedy's level
-    altitude     moves toward the segment's target at the mean rate of ascend / descend
-                 (the flight rule below, with the rate noise left out), then stays
+    a plan       a target altitude per planning step: S targets (``segments``) held in turn
+                 for horizon / S each, from ``altitudes`` evenly spaced over the band (every
+                 one of the altitudes ** S sequences), plus the rest of the plan flown now
+                 (so a plan is kept unless another scores better), the current altitude held,
+                 and greedy's level held
+    altitude     moves toward the target at the mean rate of ascend / descend (the flight
+                 rule below, with the rate noise left out), then stays
     horizontal   the simulator's RK2 step (`rlhab.sim.Simulator.step`, eqs. 3-5) on the
-                 FORECAST wind, every ``plan_step_s`` seconds
+                 FORECAST wind, every ``plan_step_s`` seconds (600 s steps: 6-hour tracks
+                 miss the simulator's, forecast = truth, by 2.6 km median; 60 s steps: 2.5)
 
 Every candidate of every balloon of every episode is one element of [E, A, C] arrays, so a plan
 is one array pass per planning step. Scores (higher is better), averaged over the steps:
@@ -22,10 +25,10 @@ is one array pass per planning step. Scores (higher is better), averaged over th
                the team with this balloon on the candidate and its teammates on the plan
                they fly now (candidate 0), minus OUTSIDE_WEIGHT * (km beyond the circle) / R
 
-The best plan's first target is then flown with greedy's rule (climb or sink toward it,
-maintain within ``baseline.altitude_tolerance_km``); ties keep the current target. It reads
-only the forecast-only view and uses no random numbers, so runs are reproducible and do not
-depend on the batch size.
+The best plan is then flown with greedy's rule (climb or sink toward the target in force,
+maintain within ``baseline.altitude_tolerance_km``); ties keep the plan flown. It reads only
+the forecast-only view and uses no random numbers, so runs are reproducible and do not depend
+on the batch size.
 """
 
 from __future__ import annotations
