@@ -1,4 +1,4 @@
-"""Winds: what the simulator reads, where it comes from, and how data is built and fetched.
+"""WindPair: what the simulator reads, where it comes from, and how data is built and fetched.
 
 Layers, each importing only those before it:
 
