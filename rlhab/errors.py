@@ -28,3 +28,15 @@ class WindDataError(RlhabError):
 
 class StoreError(RlhabError):
     """A dataset or run name that is invalid or not in the store."""
+
+
+SHOWN_CHARS = 100
+
+
+def shown(value: object, limit: int = SHOWN_CHARS, *, quote: bool = True) -> str:
+    """A user-given value as an error message echoes it: its repr (a string as written, with
+    quote=False), on one line and cut to about `limit` characters, so a megabyte of input never
+    becomes a megabyte of message."""
+    text = value if isinstance(value, str) and not quote else repr(value)
+    text = text.replace("\n", "\\n").replace("\r", "\\r")
+    return text if len(text) <= limit else f"{text[: limit - 1]}… ({len(text):,} characters)"

@@ -26,6 +26,7 @@ import math
 
 import numpy as np
 
+from rlhab.errors import RlhabError, shown
 from rlhab.rewards import team_terms
 
 METRIC_COLUMNS = [
@@ -39,6 +40,22 @@ METRIC_COLUMNS = [
 ]
 DEFAULT_GRID_KM = 5.0
 _STEP_CHUNK = 256  # steps counted at once for coverage over time (bounds memory)
+
+
+MAX_GRID_CELLS = 1000  # grid cells across the circle's diameter: bounds the coverage grids' memory
+
+
+def check_grid_km(grid_km: float, radius_km: float) -> float:
+    """A grid spacing for a circle of `radius_km`: at most the radius, and at least fine enough
+    for MAX_GRID_CELLS cells across; else RlhabError about `grid_km`, before any work."""
+    lo = 2.0 * radius_km / MAX_GRID_CELLS
+    if isinstance(grid_km, bool) or not isinstance(grid_km, (int, float)) or not lo <= grid_km <= radius_km:
+        raise RlhabError(
+            f"grid_km {shown(grid_km)}: must be at least {lo:g} and at most {radius_km:g} km "
+            f"(the coverage radius; at most {MAX_GRID_CELLS} cells across the circle)",
+            param="grid_km",
+        )
+    return float(grid_km)
 
 
 def metric_grid(radius_km: float, grid_km: float = DEFAULT_GRID_KM) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

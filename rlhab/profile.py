@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import math
+import numbers
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal, Mapping, get_args
@@ -19,16 +20,24 @@ from typing import Annotated, Any, Literal, Mapping, get_args
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
-from rlhab.errors import ProfileError
+from rlhab.errors import ProfileError, RlhabError, shown
 from rlhab.rewards import REWARDS
 
 
 DEFAULT_PROFILE = "six_agents.yaml"
-Seed = Annotated[int, Field(ge=0, le=2**63 - 1, description="seeds episodes (and a run's networks and draws)")]
+SEED_MAX = 2**63 - 1  # one seed range for profiles, the CLI and the library
+Seed = Annotated[int, Field(ge=0, le=SEED_MAX, description="seeds episodes (and a run's networks and draws)")]
+STEPS_MAX = 10**12  # any count of steps or updates: far past any run, small enough for int64
+MAX_PROFILE_BYTES = 1_000_000
+MAX_YAML_NODES = 100_000  # values in a YAML document, each alias counted as what it stands for
+MAX_YAML_DEPTH = 64
+MAX_LAYER_WIDTH = 8192
+MAX_EPISODES = 1_000_000  # episodes of one baseline or evaluate run (0..n-1 of a seed)
+MAX_BATCH = 4096  # episodes simulated at once
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False, allow_inf_nan=False)  # every float finite
 
     @field_validator("*", mode="before")
     @classmethod
@@ -113,9 +122,9 @@ class BaselineSection(_Section):
     """Voronoi/Lloyd waypoints + greedy forecast-only altitude control."""
 
     lloyd_iterations: int = Field(20, ge=0, le=1000)
-    reassign_interval_steps: int = Field(10, ge=1, description="steps between waypoint re-assignments")
+    reassign_interval_steps: int = Field(10, ge=1, le=1_000_000, description="steps between waypoint re-assignments")
     hysteresis_deg: float = Field(15.0, ge=0.0, le=180.0, description="a new target altitude must head this much better")
-    altitude_tolerance_km: float = Field(0.15, ge=0.0, description="maintain when this close to the target altitude")
+    altitude_tolerance_km: float = Field(0.15, ge=0.0, le=60.0, description="maintain when this close to the target altitude")
 
 
 class QMIXSection(_Section):
@@ -129,34 +138,36 @@ class QMIXSection(_Section):
     """
 
     mixer: Literal["qmix", "vdn", "none"] = "qmix"
-    total_steps: int = Field(2_000_000, ge=1, description="environment steps (one step of one episode)")
+    total_steps: int = Field(2_000_000, ge=1, le=STEPS_MAX, description="environment steps (one step of one episode)")
     lr: float = Field(5e-4, gt=0.0, le=1.0, description="paper: 1e-6")
-    batch_size: int = Field(128, ge=1)
-    buffer_size: int = Field(1_000_000, ge=1)
+    batch_size: int = Field(128, ge=1, le=65_536, description="transitions per gradient update")
+    buffer_size: int = Field(1_000_000, ge=1, le=10_000_000, description="transitions the replay holds (allocated up front)")
     gamma: float = Field(0.99, ge=0.0, le=1.0, description="discount per decision")
     decision_interval_steps: int = Field(1, ge=1, le=1000, description="steps an action is held (the bundled profiles: 10, like the baseline's reassign interval)")
     epsilon_start: float = Field(1.0, ge=0.0, le=1.0)
     epsilon_end: float = Field(0.05, ge=0.0, le=1.0)
-    epsilon_decay_steps: int = Field(500_000, ge=1, description="paper: 2 M")
-    target_update_interval: int = Field(200, ge=1, description="updates between hard target copies")
+    epsilon_decay_steps: int = Field(500_000, ge=1, le=STEPS_MAX, description="paper: 2 M")
+    target_update_interval: int = Field(200, ge=1, le=STEPS_MAX, description="updates between hard target copies")
     tau: float = Field(0.0, ge=0.0, le=1.0, description="soft target update rate per update; 0 = hard copies")
-    hidden_sizes: tuple[int, ...] = Field((128, 128), min_length=1, description="paper: [256, 256, 256, 256]")
-    mixer_embed_dim: int = Field(64, ge=1)
-    num_envs: int = Field(64, ge=1, description="episodes simulated in parallel")
+    hidden_sizes: tuple[int, ...] = Field((128, 128), min_length=1, max_length=16, description="paper: [256, 256, 256, 256]")
+    mixer_embed_dim: int = Field(64, ge=1, le=MAX_LAYER_WIDTH)
+    num_envs: int = Field(64, ge=1, le=65_536, description="episodes simulated in parallel")
     updates_per_env_step: float = Field(0.025, gt=0.0, le=64.0, description="gradient updates per environment step (one step of one episode), whatever num_envs is")
     grad_clip: float = Field(10.0, gt=0.0)
-    learning_starts: int = Field(10_000, ge=0)
+    learning_starts: int = Field(10_000, ge=0, le=STEPS_MAX)
     reward_scale: float = Field(0.01, gt=0.0, description="rewards are multiplied by this in the TD target (paper: 1)")
-    eval_interval_steps: int = Field(100_000, ge=1)
-    eval_episodes: int = Field(16, ge=1)
-    checkpoint_interval_steps: int = Field(100_000, ge=1)
-    log_interval_steps: int = Field(10_000, ge=1, description="environment steps between metrics.csv rows")
+    eval_interval_steps: int = Field(100_000, ge=1, le=STEPS_MAX)
+    eval_episodes: int = Field(16, ge=1, le=65_536)
+    checkpoint_interval_steps: int = Field(100_000, ge=1, le=STEPS_MAX)
+    log_interval_steps: int = Field(10_000, ge=1, le=STEPS_MAX, description="environment steps between metrics.csv rows")
 
     @field_validator("hidden_sizes")
     @classmethod
     def _hidden(cls, v: tuple[int, ...]) -> tuple[int, ...]:
         if any(h < 1 for h in v):
             raise ValueError("must be a list of positive layer widths")
+        if any(h > MAX_LAYER_WIDTH for h in v):
+            raise ValueError(f"layer widths are at most {MAX_LAYER_WIDTH:,}")
         return v
 
 
@@ -215,45 +226,111 @@ def bundled_profiles() -> list[str]:
 
 
 def _resolve(name_or_path: str | Path) -> tuple[str, str]:
-    """(display name, YAML text) of a bundled profile or a file."""
+    """(display name, YAML text): a bare name (no folder in it) is a bundled profile, or else a
+    file of that name here; anything with a folder in it (``./six_agents.yaml``) is a file."""
     text_name = str(name_or_path)
-    path = Path(text_name).expanduser()
-    if path.is_file():
-        try:
-            return text_name, path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as err:
-            raise ProfileError(f"profile {text_name}: cannot be read ({err})") from None
-    candidates = [text_name] if text_name.endswith((".yaml", ".yml")) else [text_name + ".yaml"]
-    if "/" not in text_name and "\\" not in text_name:
-        for cand in candidates:
+    label = shown(text_name, quote=False)
+    bare = "/" not in text_name and "\\" not in text_name and not text_name.startswith("~")
+    if bare and text_name:
+        for cand in [text_name] if text_name.endswith((".yaml", ".yml")) else [text_name + ".yaml"]:
             res = resources.files("rlhab").joinpath("profiles").joinpath(cand)
             if res.is_file():
                 return cand, res.read_text(encoding="utf-8")
+    path = Path(text_name).expanduser()
+    if text_name and path.is_file():
+        try:
+            if path.stat().st_size > MAX_PROFILE_BYTES:
+                raise ProfileError(f"profile {label}: larger than {MAX_PROFILE_BYTES:,} bytes, too large for a profile")
+            with open(path, encoding="utf-8") as fh:
+                return text_name, fh.read(MAX_PROFILE_BYTES + 1)
+        except (OSError, UnicodeDecodeError) as err:
+            raise ProfileError(f"profile {label}: cannot be read ({getattr(err, 'strerror', None) or type(err).__name__})") from None
     raise ProfileError(
-        f"profile {text_name}: no such file and no bundled profile of that name "
-        f"(bundled: {', '.join(bundled_profiles())})"
+        f"profile {label}: no such file and no bundled profile of that name "
+        f"(bundled: {', '.join(bundled_profiles())}; a file in this folder: ./NAME.yaml)"
     )
+
+
+def _yaml_children(node: yaml.Node) -> list[yaml.Node]:
+    if isinstance(node, yaml.MappingNode):
+        return [n for pair in node.value for n in pair]
+    return list(node.value) if isinstance(node, yaml.SequenceNode) else []
+
+
+def _check_yaml_size(root: yaml.Node, source: str) -> None:
+    """Refuse a document whose aliases expand past MAX_YAML_NODES values (a "billion laughs"),
+    that nests deeper than MAX_YAML_DEPTH, or that refers to itself; before anything is built."""
+    size: dict[int, int] = {}
+    open_nodes: set[int] = set()
+    stack: list[tuple[yaml.Node, int, bool]] = [(root, 0, False)]
+    while stack:
+        node, depth, done = stack.pop()
+        key = id(node)
+        if done:
+            open_nodes.discard(key)
+            size[key] = 1 + sum(size[id(c)] for c in _yaml_children(node))
+            if size[key] > MAX_YAML_NODES:
+                raise ProfileError(f"{source}: expands to more than {MAX_YAML_NODES:,} values (through its aliases); not a profile")
+        elif key in open_nodes:
+            raise ProfileError(f"{source}: an alias refers to a value that contains it; not allowed")
+        elif key not in size:
+            if depth > MAX_YAML_DEPTH:
+                raise ProfileError(f"{source}: nested deeper than {MAX_YAML_DEPTH} levels; not a profile")
+            open_nodes.add(key)
+            stack.append((node, depth, True))
+            stack.extend((c, depth + 1, False) for c in _yaml_children(node))
+
+
+def read_yaml(text: str, source: str) -> Any:
+    """yaml.safe_load within bounds (size, alias expansion, nesting), for profiles and --set values;
+    a bound crossed is a ProfileError naming `source`, malformed YAML is yaml.YAMLError."""
+    if len(text) > MAX_PROFILE_BYTES:
+        raise ProfileError(f"{source}: larger than {MAX_PROFILE_BYTES:,} characters, too large for a profile")
+    loader = yaml.SafeLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_yaml_size(node, source)
+        return loader.construct_document(node)
+    except RecursionError:
+        raise ProfileError(f"{source}: nested deeper than {MAX_YAML_DEPTH} levels; not a profile") from None
+    finally:
+        loader.dispose()
 
 
 def parse_override(item: str) -> tuple[str, Any]:
     """'key.sub=value' -> ('key.sub', value), the value read as a YAML scalar or list."""
     if "=" not in item:
-        raise ProfileError(f"override {item}: expected key=value (e.g. episode.steps=100)", param="override")
+        raise ProfileError(f"override {shown(item, quote=False)}: expected key=value (e.g. episode.steps=100)", param="override")
     key, _, raw = item.partition("=")
     key = key.strip()
     try:
-        value = yaml.safe_load(raw) if raw.strip() else ""
+        value = read_yaml(raw, f"override {shown(key, quote=False)}") if raw.strip() else ""
     except yaml.YAMLError:
         value = raw
     return key, value
 
 
+def check_int(param: str, value: Any, lo: int, hi: int) -> int:
+    """An integer argument in [lo, hi], or RlhabError naming the parameter (as the CLI's flag)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not lo <= value <= hi:
+        raise RlhabError(f"{param} {shown(value)}: must be at least {lo:,} and at most {hi:,} (an integer)", param=param)
+    return int(value)
+
+
+def check_seed(seed: Any, param: str = "seed") -> int:
+    """A seed in the one range every seed has (0 to 2**63 - 1, what numpy's generators take)."""
+    return check_int(param, seed, 0, SEED_MAX)
+
+
 def _apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any], source: str) -> dict[str, Any]:
     data = copy.deepcopy(data)
+    source = shown(source, quote=False)
     for dotted, value in overrides.items():
         parts = dotted.split(".")
         if not all(parts):
-            raise ProfileError(f"profile {source}: override key {dotted!r} is empty or has an empty part (e.g. episode.steps)")
+            raise ProfileError(f"profile {source}: override key {shown(dotted)} is empty or has an empty part (e.g. episode.steps)")
         node = data
         for depth, part in enumerate(parts[:-1]):
             child = node.get(part)
@@ -261,7 +338,7 @@ def _apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any], source:
                 child = node[part] = {}
             if not isinstance(child, dict):
                 where = ".".join(parts[: depth + 1])
-                raise ProfileError(f"profile {source}: override {dotted}: {where} is not a section")
+                raise ProfileError(f"profile {source}: override {shown(dotted, quote=False)}: {shown(where, quote=False)} is not a section")
             node = child
         node[parts[-1]] = value
     return data
@@ -281,14 +358,15 @@ def _field(keys: list[str]):
 def _describe(err: ValidationError, data: Mapping[str, Any], source: str) -> str:
     first = err.errors()[0]
     keys = [str(p) for p in first["loc"] if not isinstance(p, int)]
-    loc = ".".join(keys)
+    loc = shown(".".join(keys), quote=False)
     msg = first["msg"].removeprefix("Value error, ")
+    source = shown(source, quote=False)
     if not keys:  # a whole-profile check: its message names the keys itself
         return f"profile {source}: {msg}"
     section, info = _field(keys)
     if first["type"] == "extra_forbidden":
         allowed = [k for k in section.model_fields if k != "name"] if section else []
-        where = ".".join(keys[:-1]) or "the top level"
+        where = shown(".".join(keys[:-1]), quote=False) or "the top level"
         hint = f"allowed in {where}: {', '.join(allowed)}" if allowed else "see rlhab/profile.py for the allowed keys"
         return f"profile {source}: unknown key {loc} ({hint})"
     # the whole value the user wrote (pydantic reports only the bad item of a list)
@@ -301,13 +379,13 @@ def _describe(err: ValidationError, data: Mapping[str, Any], source: str) -> str
         msg = "too few items"
     if len(first["loc"]) > len(keys) and info is not None and info.description:
         msg += f" (expected {info.description})"
-    return f"profile {source}: {loc} = {value!r} is not allowed: {msg}"
+    return f"profile {source}: {loc} = {shown(value)} is not allowed: {msg}"
 
 
 def profile_from_dict(data: Mapping[str, Any], source: str = "custom") -> Profile:
     """Validate a dict (as read from YAML) into a Profile, or raise ProfileError."""
     if not isinstance(data, Mapping):
-        raise ProfileError(f"profile {source}: expected a mapping of keys at the top level, got {type(data).__name__}")
+        raise ProfileError(f"profile {shown(source, quote=False)}: expected a mapping of keys at the top level, got {type(data).__name__}")
     data = dict(data)
     data.setdefault("name", source)
     try:
@@ -325,16 +403,17 @@ def load_profile(name_or_path: str | Path | Profile | None = None, overrides: Ma
             return name_or_path
         return profile_from_dict(_apply_overrides(name_or_path.to_dict(), overrides, name_or_path.name), name_or_path.name)
     source, text = _resolve(name_or_path)
+    label = f"profile {shown(source, quote=False)}"
     try:
-        data = yaml.safe_load(text)
+        data = read_yaml(text, label)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ProfileError(f"profile {source}: not valid YAML{where}") from None
+        raise ProfileError(f"{label}: not valid YAML{where}") from None
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ProfileError(f"profile {source}: expected a mapping of keys at the top level, got {type(data).__name__}")
+        raise ProfileError(f"{label}: expected a mapping of keys at the top level, got {type(data).__name__}")
     data.pop("name", None)
     if overrides:
         data = _apply_overrides(data, overrides, source)

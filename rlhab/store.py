@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import errno
 import hashlib
 import json
 import os
@@ -36,6 +37,7 @@ def _file_mode() -> int:
 
 
 _FILE_MODE = _file_mode()
+_DISK_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EFBIG, errno.EIO}  # the disk's fault, whichever file
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
 
 
@@ -52,10 +54,34 @@ def validate_name(name: str, what: str = "dataset name") -> str:
 def default_home() -> Path:
     env = os.environ.get("RLHAB_HOME")
     if env:
-        return Path(env).expanduser()
+        home = Path(env).expanduser()
+        if home.exists() and not home.is_dir():
+            raise StoreError(f"RLHAB_HOME {home}: exists and is not a folder (the store is a folder)")
+        return home
     import platformdirs
 
     return Path(platformdirs.user_cache_dir("rlhab"))
+
+
+def fs_problem(err: OSError) -> str:
+    """What went wrong, in words (``No space left on device``)."""
+    return err.strerror or type(err).__name__
+
+
+def make_dir(folder: Path, param: str | None = None) -> Path:
+    """mkdir -p, or StoreError naming the folder and the problem (a file in the way, read-only, ...)."""
+    folder = Path(folder)
+    if str(folder) == "":
+        raise StoreError(f"{param or 'folder'} '': an empty path is not a folder (use . for this one)", param=param)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise StoreError(f"{folder}: exists and is not a folder", param=param) from None
+    except OSError as err:
+        raise StoreError(f"{folder}: cannot create the folder ({fs_problem(err)})", param=param) from None
+    if not folder.is_dir():
+        raise StoreError(f"{folder}: exists and is not a folder", param=param)
+    return folder
 
 
 def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
@@ -68,18 +94,30 @@ def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
 
 @contextlib.contextmanager
 def atomic_path(final: Path, suffix: str | None = None) -> Iterator[Path]:
-    """Yield a temporary path beside `final`; rename it onto `final` only if the block succeeds."""
+    """Yield a temporary path beside `final`; rename it onto `final` only if the block succeeds.
+
+    A file-system failure (full or read-only disk, a file or folder in the way) while creating,
+    writing or renaming is a StoreError naming `final`: one line, never half a file."""
     final = Path(final)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=suffix or ".part", dir=final.parent)
+    if final.is_dir():
+        raise StoreError(f"{final}: is a folder, not a file")
+    make_dir(final.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=suffix or ".part", dir=final.parent)
+    except OSError as err:
+        raise StoreError(f"{final}: cannot be written ({fs_problem(err)})") from None
     os.close(fd)
     tmp_path = Path(tmp)
     try:
         yield tmp_path
         os.chmod(tmp_path, _FILE_MODE)
         os.replace(tmp_path, final)
+    except OSError as err:
+        if err.filename not in (None, str(tmp_path), str(final)) and err.errno not in _DISK_ERRNOS:
+            raise  # about another file the block read: not this write's to explain
+        raise StoreError(f"{final}: cannot be written ({fs_problem(err)})") from None
     finally:
-        if tmp_path.exists():
+        with contextlib.suppress(OSError):
             tmp_path.unlink()
 
 
@@ -106,7 +144,7 @@ def utc_now() -> str:
 def new_stamped_dir(base: Path, label: str) -> Path:
     """base/<label>-<UTC timestamp>[-k]/, created empty and unique (for runs and reports)."""
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-    base.mkdir(parents=True, exist_ok=True)
+    make_dir(base)
     for k in range(1000):
         cand = base / (f"{label}-{stamp}" + (f"-{k}" if k else ""))
         try:
@@ -114,6 +152,8 @@ def new_stamped_dir(base: Path, label: str) -> Path:
             return cand
         except FileExistsError:
             continue
+        except OSError as err:
+            raise StoreError(f"{cand}: cannot create the folder ({fs_problem(err)})") from None
     raise StoreError(f"could not create a new folder under {base}")
 
 
@@ -170,12 +210,15 @@ class Store:
         datasets folder); it is renamed, not copied.
         """
         final = self.dataset_path(name)
-        final.parent.mkdir(parents=True, exist_ok=True)
+        make_dir(final.parent)
         man_path = self.manifest_path(name)
         if man_path.exists():
             man_path.unlink()  # the old manifest must not vouch for the new data
-        os.chmod(data_file, _FILE_MODE)
-        os.replace(data_file, final)
+        try:
+            os.chmod(data_file, _FILE_MODE)
+            os.replace(data_file, final)
+        except OSError as err:
+            raise StoreError(f"{final}: cannot be written ({fs_problem(err)})") from None
         full = {
             "name": name,
             "created": utc_now(),
@@ -191,8 +234,11 @@ class Store:
     def new_dataset_file(self, name: str) -> Iterator[Path]:
         """A temporary path in the datasets folder to write a netCDF file into, then register."""
         validate_name(name)
-        self.datasets_dir.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".nc.part", dir=self.datasets_dir)
+        make_dir(self.datasets_dir)
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".nc.part", dir=self.datasets_dir)
+        except OSError as err:
+            raise StoreError(f"{self.datasets_dir}: cannot write a dataset ({fs_problem(err)})") from None
         os.close(fd)
         tmp_path = Path(tmp)
         try:

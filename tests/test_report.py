@@ -154,7 +154,7 @@ def test_cli_prints_the_summary_and_writes_the_report(built, monkeypatch, tmp_pa
     [
         (["--compare", "qmix"], "--compare qmix: only 'baseline'"),
         (["--compare", "baseline", "--runs", "no-such-run"], "no-such-run: no such run folder"),
-        (["--compare", "baseline", "--bootstrap", "5"], "--bootstrap 5: use at least 100"),
+        (["--compare", "baseline", "--bootstrap", "5"], "--bootstrap 5: must be at least 100"),
     ],
 )
 def test_cli_bad_input_is_one_line_and_exit_2(built, monkeypatch, args, message):

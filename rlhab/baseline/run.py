@@ -8,10 +8,10 @@ from pathlib import Path
 from typing import Callable
 
 from rlhab.controllers import make_controller
-from rlhab.errors import RlhabError
-from rlhab.metrics import DEFAULT_GRID_KM, episode_metrics, summarize_rows
+from rlhab.metrics import DEFAULT_GRID_KM, check_grid_km, episode_metrics, summarize_rows
+from rlhab.profile import MAX_BATCH, MAX_EPISODES, check_int, check_seed
 from rlhab.rollout import rollout
-from rlhab.runs import partial_dir, write_run
+from rlhab.runs import check_out_dir, folder_lock, partial_dir, write_run
 from rlhab.store import Store
 from rlhab.winds import load_winds
 
@@ -43,29 +43,22 @@ def run_baseline(
     episode-steps done (total ``episodes * profile.episode.steps``); `started(run_dir, total)`
     is called once the folder is known.
     """
-    if episodes < 1:
-        raise RlhabError(f"episodes {episodes}: must be at least 1", param="episodes")
-    if batch_size < 1:
-        raise RlhabError(f"batch_size {batch_size}: must be at least 1", param="batch_size")
-    if not grid_km > 0 or grid_km > profile.region.coverage_radius_km:
-        raise RlhabError(f"grid_km {grid_km:g}: must be > 0 and at most the coverage radius ({profile.region.coverage_radius_km:g} km)", param="grid_km")
-    seed = profile.seed if seed is None else int(seed)
-    if seed < 0:
-        raise RlhabError(f"seed {seed}: must be >= 0", param="seed")
-    if out_dir is not None:
-        out_dir = Path(out_dir).expanduser()
-        if out_dir.exists() and not out_dir.is_dir():
-            raise RlhabError(f"out_dir {out_dir}: exists and is not a folder", param="out_dir")
+    check_int("episodes", episodes, 1, MAX_EPISODES)
+    check_int("batch_size", batch_size, 1, MAX_BATCH)
+    check_grid_km(grid_km, profile.region.coverage_radius_km)
+    seed = check_seed(profile.seed if seed is None else seed)
+    out_dir = check_out_dir(out_dir)
     store = store or Store.default()
     if winds is None:
         winds = load_winds(profile, store)
     run_dir = out_dir if out_dir is not None else store.new_run_dir("baseline", Path(profile.name).stem)
-    if started is not None:
-        started(run_dir, episodes * profile.episode.steps)
-    t0 = time.perf_counter()
-    controller = make_controller("greedy", profile)
-    traj = rollout(profile, winds, controller, seed, range(episodes), batch_size, progress, checkpoint_dir=partial_dir(run_dir))
-    rows = episode_metrics(traj, profile, grid_km)
-    wall_s = time.perf_counter() - t0
-    write_run(run_dir, "baseline", controller.name, profile, traj, rows, {"grid_km": float(grid_km), "wall_s": round(wall_s, 3)})
+    with folder_lock(run_dir, "out_dir"):
+        if started is not None:
+            started(run_dir, episodes * profile.episode.steps)
+        t0 = time.perf_counter()
+        controller = make_controller("greedy", profile)
+        traj = rollout(profile, winds, controller, seed, range(episodes), batch_size, progress, checkpoint_dir=partial_dir(run_dir))
+        rows = episode_metrics(traj, profile, grid_km)
+        wall_s = time.perf_counter() - t0
+        write_run(run_dir, "baseline", controller.name, profile, traj, rows, {"grid_km": float(grid_km), "wall_s": round(wall_s, 3)})
     return BaselineResult(run_dir=run_dir, rows=rows, summary=summarize_rows(rows), wall_s=wall_s)

@@ -7,20 +7,23 @@ becomes exit status 130 after the command has had its chance to save.
 
 from __future__ import annotations
 
+import errno
 import functools
 import inspect
+import math
 import os
 import re
 import sys
-from typing import Any, Callable, Optional
+from pathlib import Path
+from typing import Any, Callable, Optional, get_args, get_type_hints
 
 import typer
 from rich.console import Console
 from rich.markup import escape
 
-from rlhab.errors import RlhabError
+from rlhab.errors import RlhabError, shown
 from rlhab.metrics import METRIC_COLUMNS
-from rlhab.profile import DEFAULT_PROFILE, load_profile, parse_override
+from rlhab.profile import DEFAULT_PROFILE, check_seed, load_profile, parse_override
 from rlhab.report.animate import animate_episode
 from rlhab.runs import load_run
 
@@ -36,7 +39,8 @@ console = Console(width=_width(sys.stdout))
 err_console = Console(stderr=True, width=_width(sys.stderr))
 
 # None means "not given" (`rlhab train --resume` refuses a profile); the library resolves the default
-ProfileOpt = typer.Option(None, "--profile", "-p", help=f"bundled profile name or a YAML path (default: {DEFAULT_PROFILE})", show_default=False)
+PROFILE_HELP = f"a bundled profile's name (six_agents.yaml) or a YAML file's path, ./NAME.yaml for one here (default: {DEFAULT_PROFILE})"
+ProfileOpt = typer.Option(None, "--profile", "-p", help=PROFILE_HELP, show_default=False)
 SetOpt = typer.Option(None, "--set", help="override a profile key, e.g. --set episode.steps=100 (repeatable)")
 
 # library parameters whose name is not the command option's (the option's flag is shown for them)
@@ -87,22 +91,65 @@ def flag_message(err: RlhabError, flags: dict[str, str]) -> str:
     return text
 
 
+MAX_MESSAGE_CHARS = 2000
+# the file system's faults (whichever file): one line naming the path, not a traceback
+_FS_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.ENOTDIR, errno.EISDIR,
+              errno.EEXIST, errno.ENAMETOOLONG, errno.ELOOP, errno.EFBIG, errno.EIO, errno.ENOENT}  # fmt: skip
+
+
 def fail(message: str) -> None:
-    """Print one error line and exit with status 2."""
-    err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
+    """Print one error line (however long or multi-line the message) and exit with status 2."""
+    err_console.print(f"[bold red]error:[/] {escape(shown(message, MAX_MESSAGE_CHARS, quote=False))}", highlight=False, soft_wrap=True)
     raise typer.Exit(2)
 
 
+def _path_arg(text: str) -> Path | str:
+    """A path option's value; '' stays '' (click would make it '.', this folder) to be refused."""
+    return Path(text) if text else ""
+
+
+def _is_path(annotation: Any) -> bool:
+    return annotation is Path or Path in get_args(annotation) or any(Path in get_args(a) for a in get_args(annotation))
+
+
+def _check_args(fn: Callable[..., Any], flags: dict[str, str], kwargs: dict[str, Any], paths: set[str]) -> None:
+    """What holds for every command's arguments, before any work: finite numbers, seeds in the
+    one seed range, no empty paths."""
+    for name, value in kwargs.items():
+        flag = flags.get(name, name)
+        if isinstance(value, float) and not math.isfinite(value):
+            fail(f"{flag} {value}: must be a finite number")
+        if name in paths and (value == "" or (isinstance(value, list) and "" in value)):
+            fail(f"{flag} '': an empty path names no file or folder (use . for this folder)")
+        if name == "seed" and value is not None:
+            check_seed(value)
+
+
 def guarded(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """Run a command body, turning user errors into one line and exit status 2."""
+    """Run a command body, turning user errors into one line and exit status 2.
+
+    Every argument is checked first (`_check_args`); an OSError from the file system that a
+    library call did not already explain becomes one line naming the path."""
     flags = command_flags(fn)
+    paths = set()
+    hints = get_type_hints(fn)
+    for name, p in inspect.signature(fn).parameters.items():
+        if isinstance(p.default, typer.models.ParameterInfo) and _is_path(hints.get(name)):
+            paths.add(name)
+            if p.default.parser is None:
+                p.default.parser = _path_arg
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
+            _check_args(fn, flags, kwargs, paths)
             return fn(*args, **kwargs)
         except RlhabError as err:
             fail(flag_message(err, flags))
+        except OSError as err:
+            if err.errno not in _FS_ERRNOS or not err.filename:
+                raise
+            fail(f"{err.filename}: {err.strerror}")
         except KeyboardInterrupt:
             err_console.print("[yellow]interrupted[/]")
             raise typer.Exit(130)

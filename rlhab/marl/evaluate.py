@@ -17,9 +17,10 @@ from rlhab.controllers.policy import QMIXController
 from rlhab.errors import RlhabError
 from rlhab.marl.policy import QMIXPolicy, load_checkpoint
 from rlhab.marl.qmix import check_device
-from rlhab.metrics import DEFAULT_GRID_KM, episode_metrics, summarize_rows
+from rlhab.metrics import DEFAULT_GRID_KM, check_grid_km, episode_metrics, summarize_rows
+from rlhab.profile import MAX_BATCH, MAX_EPISODES, check_int, check_seed
 from rlhab.rollout import rollout
-from rlhab.runs import CHECKPOINTS, existing_checkpoint, partial_dir, read_profile, write_run
+from rlhab.runs import CHECKPOINTS, check_out_dir, existing_checkpoint, folder_lock, partial_dir, read_profile, write_run
 from rlhab.store import Store, sha256_file
 from rlhab.winds import load_winds
 
@@ -48,40 +49,39 @@ def evaluate_run(
     train_dir = Path(train_dir).expanduser()
     if checkpoint not in CHECKPOINTS:
         raise RlhabError(f"checkpoint {checkpoint}: not allowed (allowed: {', '.join(CHECKPOINTS)})", param="checkpoint")
-    if episodes < 1:
-        raise RlhabError(f"episodes {episodes}: must be at least 1", param="episodes")
-    if batch_size < 1:
-        raise RlhabError(f"batch_size {batch_size}: must be at least 1", param="batch_size")
+    check_int("episodes", episodes, 1, MAX_EPISODES)
+    check_int("batch_size", batch_size, 1, MAX_BATCH)
+    check_device(device)
+    if seed is not None:
+        check_seed(seed)
+    out_dir = check_out_dir(out_dir)
     if not train_dir.is_dir():
         raise RlhabError(f"train_dir {train_dir}: no such folder", param="train_dir")
     ck_path = existing_checkpoint(train_dir, checkpoint)
     profile = read_profile(train_dir)
-    check_device(device)
+    check_grid_km(grid_km, profile.region.coverage_radius_km)
     sd = load_checkpoint(ck_path)
     policy = QMIXPolicy.from_checkpoint(sd, device)
     if policy.spec["n_agents"] != profile.agents or policy.spec["obs_size"] != profile.obs_size():
         raise RlhabError(f"train_dir {train_dir}: the checkpoint's network does not fit the run's profile.yaml", param="train_dir")
-    seed = profile.seed if seed is None else int(seed)
-    if seed < 0:
-        raise RlhabError(f"seed {seed}: must be >= 0", param="seed")
+    seed = check_seed(profile.seed if seed is None else seed)
     store = store or Store.default()
     winds = load_winds(profile, store)
-    run_dir = Path(out_dir).expanduser() if out_dir is not None else store.new_run_dir("evaluate", Path(profile.name).stem)
-    if run_dir.exists() and not run_dir.is_dir():
-        raise RlhabError(f"out_dir {run_dir}: exists and is not a folder", param="out_dir")
-    t0 = time.perf_counter()
-    controller = QMIXController(policy, sha256_file(ck_path), int(sd["config"].get("decision_interval_steps", 1)))
-    traj = rollout(profile, winds, controller, seed, range(episodes), batch_size, progress, checkpoint_dir=partial_dir(run_dir))
-    rows = episode_metrics(traj, profile, grid_km)
-    wall_s = time.perf_counter() - t0
-    meta = {
-        "train_run": str(train_dir),
-        "checkpoint": checkpoint,
-        "checkpoint_sha256": controller.fingerprint,
-        "checkpoint_env_steps": int(sd["counters"]["env_steps"]),
-        "mixer": sd["config"]["mixer"],
-        "grid_km": float(grid_km),
-        "wall_s": round(wall_s, 3),
-    }
-    write_run(run_dir, "evaluate", controller.name, profile, traj, rows, meta)
+    run_dir = out_dir if out_dir is not None else store.new_run_dir("evaluate", Path(profile.name).stem)
+    with folder_lock(run_dir, "out_dir"):
+        t0 = time.perf_counter()
+        controller = QMIXController(policy, sha256_file(ck_path), int(sd["config"].get("decision_interval_steps", 1)))
+        traj = rollout(profile, winds, controller, seed, range(episodes), batch_size, progress, checkpoint_dir=partial_dir(run_dir))
+        rows = episode_metrics(traj, profile, grid_km)
+        wall_s = time.perf_counter() - t0
+        meta = {
+            "train_run": str(train_dir),
+            "checkpoint": checkpoint,
+            "checkpoint_sha256": controller.fingerprint,
+            "checkpoint_env_steps": int(sd["counters"]["env_steps"]),
+            "mixer": sd["config"]["mixer"],
+            "grid_km": float(grid_km),
+            "wall_s": round(wall_s, 3),
+        }
+        write_run(run_dir, "evaluate", controller.name, profile, traj, rows, meta)
     return EvaluateResult(run_dir=run_dir, rows=rows, summary=summarize_rows(rows), wall_s=wall_s)

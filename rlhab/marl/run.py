@@ -10,6 +10,7 @@ it would have gone (same episodes, draws and updates).
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 from typing import Callable
 
@@ -20,9 +21,10 @@ from rlhab.errors import RlhabError, StoreError
 from rlhab.marl.policy import QMIXPolicy, load_checkpoint, save_checkpoint
 from rlhab.marl.qmix import Callbacks, QMIXConfig, Trainer, check_device, train
 from rlhab.marl.vec import EVAL_SEED_OFFSET, TRAIN_SEED_OFFSET, CoverageVecEnv
-from rlhab.profile import Profile, load_profile
+from rlhab.profile import STEPS_MAX, Profile, check_int, check_seed, load_profile
 from rlhab.runs import (
-    TRAIN_KIND, MetricsLog, checkpoint_path, create_train_folder, open_train_folder, run_header, tb_dir, write_train_meta,
+    TRAIN_KIND, MetricsLog, check_out_dir, checkpoint_path, create_train_folder, folder_lock, open_train_folder, run_header,
+    tb_dir, write_train_meta,
 )
 from rlhab.sim import Simulator
 from rlhab.store import Store, utc_now
@@ -80,39 +82,81 @@ def train_run(
     called once the folder is set up and training begins. `threads` sets torch's CPU threads for
     the process (None: torch's choice); `profile` None is the default profile.
     """
-    if steps is not None and steps < 1:
-        raise RlhabError(f"steps {steps}: must be at least 1", param="steps")
-    if threads is not None and threads < 1:
-        raise RlhabError(f"threads {threads}: must be at least 1", param="threads")
+    if steps is not None:
+        check_int("steps", steps, 1, STEPS_MAX)
+    if threads is not None:
+        check_int("threads", threads, 1, os.cpu_count() or 1)
+    if seed is not None:
+        check_seed(seed)
     check_device(device)
-    if threads:
-        torch.set_num_threads(threads)
     store = store or Store.default()
-    meta_prev: dict = {}
-    ckpt = None
     if resume is not None:
-        run_dir = Path(resume)
-        try:
-            prev, profile = open_train_folder(run_dir)
-        except StoreError as err:
-            raise StoreError(f"resume {err}", param="resume") from None
-        meta_prev = prev.meta
-        if checkpoint_path(run_dir, "last").is_file():
-            ckpt = load_checkpoint(checkpoint_path(run_dir, "last"))
-        prev_cfg = QMIXConfig.from_dict(ckpt["config"] if ckpt else meta_prev["config"])
-        if seed is not None and seed != prev_cfg.seed:
-            raise RlhabError(f"seed {seed}: this run was started with seed {prev_cfg.seed}, which resuming keeps", param="seed")
-        cfg = QMIXConfig.from_dict({**prev_cfg.to_dict(), "device": device, "total_steps": steps or prev_cfg.total_steps})
+        run_dir = check_out_dir(resume, "resume")
     else:
+        out = check_out_dir(out, "out")
         profile = load_profile(profile)
         cfg = QMIXConfig.from_profile(profile, seed=seed, device=device, total_steps=steps)
-        run_dir = Path(out) if out is not None else store.new_run_dir("train", Path(profile.name).stem)
-        try:
-            create_train_folder(run_dir, profile)
-        except StoreError as err:
-            raise StoreError(f"out {err} (continue it with resume={run_dir})", param="out") from None
+        winds = winds if winds is not None else load_winds(profile, store)  # a wind error leaves no folder behind
+        run_dir = out if out is not None else store.new_run_dir("train", Path(profile.name).stem)
+    if threads:
+        torch.set_num_threads(threads)
+    with folder_lock(run_dir, "resume" if resume is not None else "out"):
+        if resume is not None:
+            profile, cfg, ckpt, meta_prev = _reopen(run_dir, seed, steps, device)
+            winds = winds if winds is not None else load_winds(profile, store)
+        else:
+            ckpt, meta_prev = None, {}
+            try:
+                create_train_folder(run_dir, profile)
+            except StoreError as err:
+                raise StoreError(f"out {err} (continue it with resume={run_dir})", param="out") from None
+        return _train(run_dir, profile, cfg, ckpt, meta_prev, winds, progress, started, resumed=resume is not None)
 
-    winds = winds if winds is not None else load_winds(profile, store)
+
+def _reopen(run_dir: Path, seed: int | None, steps: int | None, device: str) -> tuple[Profile, QMIXConfig, dict | None, dict]:
+    """A run folder to resume: its profile, settings, last checkpoint (None: no step was trained
+    yet) and run.json; refused when steps were trained but no usable last.pt holds them, since
+    starting again from step 0 would overwrite the run's metrics and best.pt."""
+    try:
+        prev, profile = open_train_folder(run_dir)
+    except StoreError as err:
+        raise StoreError(f"resume {err}", param="resume") from None
+    last = checkpoint_path(run_dir, "last")
+    done = prev.meta.get("env_steps")
+    done = done if isinstance(done, int) and not isinstance(done, bool) else 0
+    ckpt = None
+    if last.exists() or last.is_symlink():
+        if not last.is_file():
+            raise StoreError(f"resume {run_dir}: {last} is not a checkpoint file; the run is left as it is", param="resume")
+        try:
+            ckpt = load_checkpoint(last)
+        except RlhabError as err:
+            raise StoreError(f"resume {run_dir}: {err}; the run is left as it is", param="resume") from None
+    elif done > 0 or checkpoint_path(run_dir, "best").exists():
+        raise StoreError(
+            f"resume {run_dir}: run.json says {done:,} steps were trained but {last} is missing; resuming would start "
+            "again from step 0 and overwrite the run's files (train anew into another folder)",
+            param="resume",
+        )
+    prev_cfg = QMIXConfig.from_dict(ckpt["config"] if ckpt else prev.meta["config"])
+    if seed is not None and seed != prev_cfg.seed:
+        raise RlhabError(f"seed {seed}: this run was started with seed {prev_cfg.seed}, which resuming keeps", param="seed")
+    cfg = QMIXConfig.from_dict({**prev_cfg.to_dict(), "device": device, "total_steps": steps or prev_cfg.total_steps})
+    return profile, cfg, ckpt, prev.meta
+
+
+def _save(path: Path, sd: dict) -> None:
+    """save_checkpoint, its failure (a full disk mid-training) one line naming the file; the
+    previous checkpoint stays whole."""
+    try:
+        save_checkpoint(path, sd)
+    except RuntimeError:  # torch reports a failed write as RuntimeError ("unexpected pos ...")
+        raise StoreError(f"{path}: cannot be written (the write failed: is the disk full or read-only?)") from None
+
+
+def _train(run_dir: Path, profile: Profile, cfg: QMIXConfig, ckpt: dict | None, meta_prev: dict, winds, progress, started,
+           resumed: bool) -> dict:  # fmt: skip
+    """The training itself, into a run folder that is set up and locked."""
     sim = Simulator(profile, winds)
     venv = CoverageVecEnv(sim, cfg.num_envs, TRAIN_SEED_OFFSET + cfg.seed, cfg.decision_interval_steps)
     trainer = Trainer(cfg, venv)
@@ -138,7 +182,7 @@ def train_run(
         write_train_meta(run_dir, meta)
 
     write_meta(trainer, "running")
-    curves = _Curves(run_dir, trainer.env_steps if resume is not None else None)
+    curves = _Curves(run_dir, trainer.env_steps if resumed else None)
     if started is not None:
         started(run_dir)
 
@@ -155,8 +199,8 @@ def train_run(
 
     def on_checkpoint(tr: Trainer, is_best: bool) -> None:
         if is_best:
-            save_checkpoint(checkpoint_path(run_dir, "best"), tr.state_dict(with_replay=False))
-        save_checkpoint(checkpoint_path(run_dir, "last"), tr.state_dict(with_replay=True))
+            _save(checkpoint_path(run_dir, "best"), tr.state_dict(with_replay=False))
+        _save(checkpoint_path(run_dir, "last"), tr.state_dict(with_replay=True))
         write_meta(tr, "interrupted" if tr.interrupted else "running")
 
     def on_progress(tr: Trainer, recent: dict) -> None:

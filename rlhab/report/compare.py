@@ -21,7 +21,8 @@ import numpy as np
 
 from rlhab.version import __version__
 from rlhab.errors import RlhabError
-from rlhab.metrics import coverage_heatmap
+from rlhab.metrics import check_grid_km, coverage_heatmap
+from rlhab.profile import check_int, check_seed
 from rlhab.report import figures as F
 from rlhab.report.html import report_html
 from rlhab.report.labels import METRICS, controller_name
@@ -29,7 +30,7 @@ from rlhab.report.select import Selection, Team, select_runs
 from rlhab.report.tables import (
     PAIRED_COLUMNS, SUMMARY_COLUMNS, DisplayTable, display_tables, episode_rows, paired_rows, summary_rows,
 )
-from rlhab.runs import csv_text
+from rlhab.runs import check_out_dir, csv_text, folder_lock
 from rlhab.store import Store, atomic_write_bytes, atomic_write_json, atomic_write_text, new_stamped_dir, utc_now
 
 SCATTERS = (  # (file stem, y metric, title)
@@ -40,6 +41,8 @@ SCATTERS = (  # (file stem, y metric, title)
 )
 VORONOI_TEAM_SIZES = (4, 5, 6, 12)  # the paper's Voronoi figure
 SNAPSHOTS = 5  # panels of the baseline partitions-over-time figure
+MAX_SHOWN_EPISODES = 32
+MAX_RESAMPLES = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -190,25 +193,30 @@ def compare_report(
     progress: Callable[[str], None] | None = None,
 ) -> ReportResult:
     """Build the whole comparison report into `out_dir` (default: a new folder under the store's reports/)."""
-    if shown_episodes < 1:
-        raise RlhabError(f"shown_episodes {shown_episodes}: must be at least 1", param="shown_episodes")
-    if resamples < 100:
-        raise RlhabError(f"resamples {resamples}: use at least 100", param="resamples")
-    if not grid_km > 0:
-        raise RlhabError(f"grid_km {grid_km}: must be > 0", param="grid_km")
+    check_int("shown_episodes", shown_episodes, 1, MAX_SHOWN_EPISODES)
+    check_int("resamples", resamples, 100, MAX_RESAMPLES)
+    check_seed(seed)
+    out_dir = check_out_dir(out_dir)
     progress = progress or (lambda stage: None)
     progress("reading runs")
     selection = select_runs(store, run_specs, reference)
+    for team in selection.teams:
+        check_grid_km(grid_km, team.profile.region.coverage_radius_km)
     summary = summary_rows(selection.teams)
     paired = paired_rows(selection.teams, reference, resamples=resamples, seed=seed)
     tables = display_tables(selection.teams, summary, paired, reference)
     figs, skipped = build_figures(selection, shown_episodes, grid_km, progress)
 
     progress("writing")
-    out = Path(out_dir) if out_dir is not None else default_report_dir(store, reference)
-    if out.exists() and not out.is_dir():
-        raise RlhabError(f"out_dir {out}: exists and is not a folder", param="out_dir")
-    out.mkdir(parents=True, exist_ok=True)
+    out = out_dir if out_dir is not None else default_report_dir(store, reference)
+    with folder_lock(out, "out_dir"):
+        files = _write(out, selection, figs, summary, paired, tables, skipped, reference, resamples, seed, grid_km)
+    return ReportResult(out, out / "report.html", files, selection, tables, summary, paired, skipped)
+
+
+def _write(out: Path, selection: Selection, figs: list[F.RenderedFigure], summary: list[dict], paired: list[dict],
+           tables: list[DisplayTable], skipped: list[str], reference: str, resamples: int, seed: int, grid_km: float) -> list[Path]:  # fmt: skip
+    """Every file of the report, report.html last; returns their paths."""
     files: list[Path] = []
     for f in figs:
         atomic_write_bytes(out / f"{f.name}.png", f.png)
@@ -259,4 +267,4 @@ def compare_report(
     html_path = out / "report.html"
     atomic_write_text(html_path, html)
     files.append(html_path)
-    return ReportResult(out, html_path, files, selection, tables, summary, paired, skipped)
+    return files

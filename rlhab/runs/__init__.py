@@ -5,6 +5,7 @@
     train     training folders: metrics.csv, checkpoint paths, run.json
     find      runs in a store, and a run named on the command line
     csvtext   CSV with exact floats (run folders and the report)
+    lock      one writer per folder (`.lock`), and output folders checked before any work
 """
 
 from rlhab.runs.csvtext import csv_text
@@ -12,6 +13,7 @@ from rlhab.runs.episodes import (
     EPISODE_KINDS, PARTIAL_DIR, Run, load_run, partial_dir, trajectories_dataset, trajectories_from_dataset, write_run,
 )
 from rlhab.runs.find import find_runs, find_train_runs, load_any, resolve_run_dir
+from rlhab.runs.lock import LOCK_FILE, check_out_dir, folder_lock
 from rlhab.runs.meta import KINDS, SCHEMA, RunMeta, read_meta, read_profile, run_header, write_meta
 from rlhab.runs.train import (
     CHECKPOINTS, METRICS_COLUMNS, TRAIN_KIND, MetricsLog, TrainRun, checkpoint_path, create_train_folder,
@@ -19,9 +21,9 @@ from rlhab.runs.train import (
 )
 
 __all__ = [
-    "CHECKPOINTS", "EPISODE_KINDS", "KINDS", "METRICS_COLUMNS", "PARTIAL_DIR", "SCHEMA", "TRAIN_KIND",
-    "MetricsLog", "Run", "RunMeta", "TrainRun", "checkpoint_path", "create_train_folder", "csv_text",
-    "existing_checkpoint", "find_runs", "find_train_runs", "load_any", "load_run", "load_train_run",
+    "CHECKPOINTS", "EPISODE_KINDS", "KINDS", "LOCK_FILE", "METRICS_COLUMNS", "PARTIAL_DIR", "SCHEMA", "TRAIN_KIND",
+    "MetricsLog", "Run", "RunMeta", "TrainRun", "check_out_dir", "checkpoint_path", "create_train_folder", "csv_text",
+    "existing_checkpoint", "find_runs", "folder_lock", "find_train_runs", "load_any", "load_run", "load_train_run",
     "open_train_folder", "partial_dir", "read_meta", "read_profile", "read_train_metrics", "resolve_run_dir",
     "run_header", "tb_dir", "trajectories_dataset", "trajectories_from_dataset", "write_meta", "write_run",
     "write_train_meta",

@@ -23,7 +23,7 @@ import numpy as np
 from rlhab.errors import StoreError
 from rlhab.profile import Profile
 from rlhab.runs.meta import META_FILE, PROFILE_FILE, RunMeta, read_meta, read_profile, write_meta
-from rlhab.store import atomic_write_text
+from rlhab.store import atomic_write_text, make_dir
 
 TRAIN_KIND = "train"
 METRICS_FILE = "metrics.csv"
@@ -78,11 +78,13 @@ def tb_dir(run_dir: Path) -> Path:
 
 
 def create_train_folder(run_dir: Path, profile: Profile) -> None:
-    """Set up a new training run folder (profile.yaml); refuses one that already holds a run."""
+    """Set up a new training run folder (profile.yaml); refuses one that holds any of a run's files
+    (run.json, metrics.csv, checkpoints, events), so a new run never overwrites an old one's."""
     run_dir = Path(run_dir)
-    if (run_dir / META_FILE).exists():
-        raise StoreError(f"{run_dir}: already holds a run")
-    run_dir.mkdir(parents=True, exist_ok=True)
+    held = [name for name in (META_FILE, METRICS_FILE, "checkpoints", TB_DIR) if (run_dir / name).exists()]
+    if held:
+        raise StoreError(f"{run_dir}: already holds a run ({', '.join(held)})")
+    make_dir(run_dir)
     atomic_write_text(run_dir / PROFILE_FILE, profile.to_yaml())
 
 

@@ -14,12 +14,16 @@ from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 from rlhab.errors import RlhabError
+from rlhab.profile import check_int
+from rlhab.runs import check_out_dir, folder_lock
 from rlhab.store import Store
 from rlhab.sweep.execute import Outcome, Task, execute_inline, execute_ray, ray_available
 from rlhab.sweep.jobs import finished
 from rlhab.sweep.spec import JOBS, SweepSpec, make_spec
 from rlhab.sweep.state import SweepState, TrialState, count_attempts, open_sweep
 
+MAX_WORKERS = 4096
+MAX_RETRIES = 100
 RAY_HINT = "Ray is not installed; install it with: pip install 'rlhab[ray]' (or run in-process with address none)"
 
 
@@ -67,11 +71,9 @@ def run_sweep(
     once. `opened(state, todo)` is called once the folder is known, before any work.
     """
     spec = make_spec(profiles, seeds, jobs, sets, grid, episodes, steps)
-    workers = (os.cpu_count() or 1) if workers is None else int(workers)
-    if workers < 1:
-        raise RlhabError(f"workers {workers}: must be at least 1")
-    if int(retries) < 0:
-        raise RlhabError(f"retries {retries}: must be at least 0")
+    workers = (os.cpu_count() or 1) if workers is None else check_int("workers", workers, 1, MAX_WORKERS)
+    check_int("retries", retries, 0, MAX_RETRIES)
+    out = check_out_dir(out, "out")
     address = address or os.environ.get("RAY_ADDRESS") or None
     if address is not None and address.strip().lower() in ("none", "local"):
         address = address.strip().lower()
@@ -79,7 +81,14 @@ def run_sweep(
     if not inline and not ray_available():
         raise RlhabError(f"address: {RAY_HINT}")
     store = store or Store.default()
-    state = open_sweep(Path(out) if out is not None else store.new_run_dir("sweep", _label(spec.profiles)), spec)
+    state = open_sweep(out if out is not None else store.new_run_dir("sweep", _label(spec.profiles)), spec)
+    with folder_lock(state.dir, "out"):  # one driver per sweep folder; each trial locks its own run folder
+        return _run(state, spec, store, inline, address, workers, int(retries), progress, opened)
+
+
+def _run(state: SweepState, spec: SweepSpec, store: Store, inline: bool, address: str | None, workers: int, retries: int,
+         progress: Callable[[SweepEvent], None] | None, opened: Callable[[SweepState, int], None] | None) -> SweepResult:  # fmt: skip
+    """The trials still to run, in-process or on Ray, with sweep.json kept up to date."""
     t0 = time.perf_counter()
     for t in state.trials:  # a run folder that finished after the driver stopped counts as done
         if finished(t.job, state.path(t)) and t.status != "done":
@@ -134,7 +143,7 @@ def run_sweep(
     if inline:
         execute_inline(tasks, started, ended)
     else:
-        execute_ray(tasks, None if address == "local" else address, workers, int(retries), store, ended, poll)
+        execute_ray(tasks, None if address == "local" else address, workers, retries, store, ended, poll)
     return SweepResult(state, len(todo), time.perf_counter() - t0)
 
 

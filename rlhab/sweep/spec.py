@@ -16,28 +16,32 @@ from typing import Any, Mapping, Sequence
 
 import yaml
 
-from rlhab.errors import RlhabError
-from rlhab.profile import load_profile
+from rlhab.errors import RlhabError, shown
+from rlhab.profile import MAX_EPISODES, STEPS_MAX, check_int, check_seed, load_profile, read_yaml
 
 JOBS = ("baseline", "train", "evaluate")
+MAX_SEEDS = 10_000
 _UNSAFE = re.compile(r"[^A-Za-z0-9._=-]+")
 
 
 def parse_seeds(text: str | Sequence[int]) -> tuple[int, ...]:
     """'0-4' -> 0..4, '0,2,5' -> 0, 2, 5 (ranges and lists mix: '0-2,7'); or a list of ints."""
     if not isinstance(text, str):
-        seeds = [int(s) for s in text]
+        seeds = [check_seed(s, "seeds") for s in text]
     else:
         seeds = []
         for part in text.replace(" ", "").split(","):
-            m = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
+            m = re.fullmatch(r"(\d{1,19})(?:-(\d{1,19}))?", part)
             if not m or (m[2] is not None and int(m[2]) < int(m[1])):
-                raise RlhabError(f"seeds {text!r}: expected seeds like 0-4 or 0,2,5 (non-negative, ranges low-high)")
-            seeds += range(int(m[1]), int(m[2] if m[2] is not None else m[1]) + 1)
-    if not seeds or any(s < 0 for s in seeds):
-        raise RlhabError(f"seeds {text!r}: give at least one seed, each >= 0")
+                raise RlhabError(f"seeds {shown(text)}: expected seeds like 0-4 or 0,2,5 (non-negative, ranges low-high)")
+            lo, hi = check_seed(int(m[1]), "seeds"), check_seed(int(m[2] if m[2] is not None else m[1]), "seeds")
+            if len(seeds) + hi - lo + 1 > MAX_SEEDS:
+                raise RlhabError(f"seeds {shown(text)}: more than {MAX_SEEDS:,} seeds in one sweep", param="seeds")
+            seeds += range(lo, hi + 1)
+    if not seeds or len(seeds) > MAX_SEEDS:
+        raise RlhabError(f"seeds {shown(text)}: give from 1 to {MAX_SEEDS:,} seeds")
     if len(set(seeds)) != len(seeds):
-        raise RlhabError(f"seeds {text!r}: a seed is given twice")
+        raise RlhabError(f"seeds {shown(text)}: a seed is given twice")
     return tuple(seeds)
 
 
@@ -57,11 +61,11 @@ def parse_grid_item(item: str) -> tuple[str, list[Any]]:
     key, sep, raw = item.partition("=")
     key = key.strip()
     try:
-        values = yaml.safe_load(f"[{raw}]") if sep and key else None
+        values = read_yaml(f"[{raw}]", f"grid {shown(key, quote=False)}") if sep and key else None
     except yaml.YAMLError:
         values = None
     if not isinstance(values, list) or not values:
-        raise RlhabError(f"grid {item}: expected key=value1,value2,... (e.g. grid agents=4,6,11)")
+        raise RlhabError(f"grid {shown(item, quote=False)}: expected key=value1,value2,... (e.g. grid agents=4,6,11)")
     return key, values
 
 
@@ -134,10 +138,9 @@ def make_spec(
     profiles = (profiles,) if isinstance(profiles, str) else tuple(profiles)
     if not profiles or len(set(profiles)) != len(profiles):
         raise RlhabError(f"profiles {', '.join(profiles) or '(none)'}: give one or more, each once")
-    if int(episodes) < 1:
-        raise RlhabError(f"episodes {episodes}: must be at least 1")
-    if steps is not None and int(steps) < 1:
-        raise RlhabError(f"steps {steps}: must be at least 1")
+    check_int("episodes", episodes, 1, MAX_EPISODES)
+    if steps is not None:
+        check_int("steps", steps, 1, STEPS_MAX)
     sets, grid = dict(sets or {}), {k: list(v) for k, v in (grid or {}).items()}
     for key, values in grid.items():
         if not key or not values:
