@@ -6,12 +6,16 @@ from typing import Optional
 
 import typer
 
-from rlhab.cli.common import SetOpt, console, guarded, load_profile_cli
+from rlhab.cli.common import PROFILE_HELP, SetOpt, console, guarded, load_profile_cli
 from rlhab.profile import DEFAULT_PROFILE, bundled_profiles
 
 
 def register(app: typer.Typer) -> None:
-    group = typer.Typer(help="Mission profiles: list the bundled ones, show one with defaults filled in.", no_args_is_help=True)
+    group = typer.Typer(
+        help="Mission profiles: list the bundled ones, show one with defaults filled in. A bare name (six_agents.yaml) is a "
+        "bundled profile, even where this folder holds a file of that name; a path (./six_agents.yaml) is a file.",
+        no_args_is_help=True,
+    )
 
     @group.command("list")
     @guarded
@@ -22,7 +26,7 @@ def register(app: typer.Typer) -> None:
 
     @group.command("show")
     @guarded
-    def show(profile: str = typer.Argument(DEFAULT_PROFILE), set_: Optional[list[str]] = SetOpt) -> None:
+    def show(profile: str = typer.Argument(DEFAULT_PROFILE, help=PROFILE_HELP), set_: Optional[list[str]] = SetOpt) -> None:
         """Print a profile as rlhab resolves it (YAML)."""
         console.print(load_profile_cli(profile, set_).to_yaml(), highlight=False, end="")
 

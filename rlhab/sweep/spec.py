@@ -36,7 +36,7 @@ def parse_seeds(text: str | Sequence[int]) -> tuple[int, ...]:
                 raise RlhabError(f"seeds {shown(text)}: expected seeds like 0-4 or 0,2,5 (non-negative, ranges low-high)")
             lo, hi = check_seed(int(m[1]), "seeds"), check_seed(int(m[2] if m[2] is not None else m[1]), "seeds")
             if len(seeds) + hi - lo + 1 > MAX_SEEDS:
-                raise RlhabError(f"seeds {shown(text)}: more than {MAX_SEEDS:,} seeds in one sweep", param="seeds")
+                raise RlhabError(f"seeds {shown(text)}: at most {MAX_SEEDS:,} seeds in one sweep", param="seeds")
             seeds += range(lo, hi + 1)
     if not seeds or len(seeds) > MAX_SEEDS:
         raise RlhabError(f"seeds {shown(text)}: give from 1 to {MAX_SEEDS:,} seeds")
