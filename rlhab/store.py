@@ -141,6 +141,23 @@ def utc_now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
 
 
+def check_out_file(out: Path | str | None, param: str = "out") -> Path | None:
+    """A file to write (None: the store picks), checked before any work: not a folder, not under a file."""
+    if out is None:
+        return None
+    if str(out) == "":
+        raise StoreError(f"{param} '': an empty path names no file", param=param)
+    out = Path(out).expanduser()
+    if out.is_dir():
+        raise StoreError(f"{param} {out}: is a folder; give a file name (e.g. {out / 'winds.nc'})", param=param)
+    for p in out.parents:
+        if p.exists():
+            if not p.is_dir():
+                raise StoreError(f"{param} {out}: {p} exists and is not a folder", param=param)
+            break
+    return out
+
+
 def new_stamped_dir(base: Path, label: str) -> Path:
     """base/<label>-<UTC timestamp>[-k]/, created empty and unique (for runs and reports)."""
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")

@@ -10,7 +10,7 @@ import typer
 from rich.markup import escape
 
 from rlhab.cli.common import console, err_console, guarded, is_tty
-from rlhab.store import Store
+from rlhab.store import Store, check_out_file
 from rlhab.winds import era5
 from rlhab.winds.era5 import DEFAULT_LEVELS_HPA, DEFAULT_MAX_FIELDS, VARIABLES
 
@@ -47,7 +47,7 @@ def register(app: typer.Typer) -> None:
             max_fields=max_fields,
             band_km=era5.parse_band(band_km) if band_km else None,
             name=name,
-            out=out,
+            out=check_out_file(out),
             home=store.root,
         )
         if dry_run:

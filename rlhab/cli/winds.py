@@ -10,7 +10,7 @@ from rich.markup import escape
 
 from rlhab.cli.common import console, err_console, guarded, is_tty
 from rlhab.errors import RlhabError
-from rlhab.store import Store
+from rlhab.store import Store, check_out_file
 from rlhab.winds.build.gridding import SondeGridSpec
 from rlhab.winds.build.perturb import PerturbationSpec, perturbation_spec
 from rlhab.winds.build.sondes import build_sonde_truth
@@ -65,6 +65,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Build truth winds in the ERA5 layout, for `winds.truth: store:NAME`."""
         store = Store.default()
+        out = check_out_file(out)
         band = parse_band(band_km) if band_km else None
         if perturb or from_:
             if not (perturb and from_):

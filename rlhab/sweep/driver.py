@@ -81,9 +81,9 @@ def run_sweep(
     if not inline and not ray_available():
         raise RlhabError(f"address: {RAY_HINT}")
     store = store or Store.default()
-    state = open_sweep(out if out is not None else store.new_run_dir("sweep", _label(spec.profiles)), spec)
-    with folder_lock(state.dir, "out"):  # one driver per sweep folder; each trial locks its own run folder
-        return _run(state, spec, store, inline, address, workers, int(retries), progress, opened)
+    sweep_dir = out if out is not None else store.new_run_dir("sweep", _label(spec.profiles))
+    with folder_lock(sweep_dir, "out"):  # one driver per sweep folder; each trial locks its own run folder
+        return _run(open_sweep(sweep_dir, spec), spec, store, inline, address, workers, int(retries), progress, opened)
 
 
 def _run(state: SweepState, spec: SweepSpec, store: Store, inline: bool, address: str | None, workers: int, retries: int,

@@ -18,6 +18,7 @@ from typing import Any
 
 from rlhab.version import __version__
 from rlhab.errors import RlhabError, StoreError
+from rlhab.runs import LOCK_FILE
 from rlhab.store import atomic_write_json
 from rlhab.sweep.spec import SweepSpec, Trial
 
@@ -105,7 +106,7 @@ def open_sweep(sweep_dir: Path, spec: SweepSpec) -> SweepState:
         if differ:
             raise RlhabError(f"out {sweep_dir}: holds a different sweep (differs in {', '.join(differ)}); use another folder")
         return state
-    if sweep_dir.is_dir() and any(sweep_dir.iterdir()):
+    if sweep_dir.is_dir() and any(p.name != LOCK_FILE for p in sweep_dir.iterdir()):
         raise RlhabError(f"out {sweep_dir}: not empty and holds no {SWEEP_FILE}; use a new or empty folder")
     trials = [TrialState(t.job, t.profile, t.seed, dict(t.overrides), t.run) for t in spec.trials()]
     state = SweepState(sweep_dir, arguments, __version__, trials)
