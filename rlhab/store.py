@@ -113,8 +113,8 @@ def atomic_path(final: Path, suffix: str | None = None) -> Iterator[Path]:
         os.chmod(tmp_path, _FILE_MODE)
         os.replace(tmp_path, final)
     except OSError as err:
-        if err.filename not in (None, str(tmp_path), str(final)) and err.errno not in _DISK_ERRNOS:
-            raise  # about another file the block read: not this write's to explain
+        if err.errno is None or (err.filename not in (None, str(tmp_path), str(final)) and err.errno not in _DISK_ERRNOS):
+            raise  # not the file system's (a network error is an OSError too), or about another file the block read
         raise StoreError(f"{final}: cannot be written ({fs_problem(err)})") from None
     finally:
         with contextlib.suppress(OSError):

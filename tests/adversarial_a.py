@@ -17,27 +17,26 @@ import subprocess
 import sys
 import tempfile
 import textwrap
-import typing
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from typer.testing import CliRunner  # noqa: E402
+from typer.testing import CliRunner
 
 ROOT = Path(tempfile.mkdtemp(prefix="rlhab-adversarial-"))
 os.environ["RLHAB_HOME"] = str(ROOT / "home")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import rlhab.baseline.run as baseline_run  # noqa: E402
-import rlhab.marl.evaluate as marl_evaluate  # noqa: E402
-import rlhab.marl.run as marl_run  # noqa: E402
-import rlhab.store as store_mod  # noqa: E402
-from qmix_helpers import tiny_set_args  # noqa: E402
-from rlhab.cli.main import app  # noqa: E402
-from rlhab.profile import load_profile  # noqa: E402
-from rlhab.store import Store  # noqa: E402
-from rlhab.winds import load_winds  # noqa: E402
+import rlhab.baseline.run as baseline_run
+import rlhab.marl.evaluate as marl_evaluate
+import rlhab.marl.run as marl_run
+import rlhab.store as store_mod
+from qmix_helpers import tiny_set_args
+from rlhab.cli.main import app
+from rlhab.profile import load_profile
+from rlhab.store import Store
+from rlhab.winds import load_winds
 
 COUNTS = {"attempts": 0, "refused cleanly": 0, "tracebacks": 0, "wrong": 0}
 FAILURES: list[str] = []
@@ -113,7 +112,7 @@ def main() -> None:
         attempt(f"sweep --seeds {v}", ["sweep", "--seeds", v, "--address", "none"], lambda o: "--seeds" in o)
     from test_hardening_profile import NUMERIC, _as_written  # every numeric profile key
 
-    for key, (base_t, lo, hi, _) in sorted(NUMERIC.items()):
+    for key, (base_t, _lo, hi, _) in sorted(NUMERIC.items()):
         bad = ["nan", "inf", "-inf"] + ([str(int(hi) * 10 + 1) if base_t is int else str(hi * 10 + 1)] if hi else [])
         for v in bad:
             value = _as_written(key, v)

@@ -339,3 +339,16 @@ def test_library_calls_refuse_a_bad_device_before_the_folder(tmp_path, winds6):
     with pytest.raises(RlhabError) as err:
         train_run(tiny_profile(), out=tmp_path / "t", device="bogus", winds=winds6)
     assert err.value.param == "device" and not (tmp_path / "t").exists()
+
+
+def test_only_the_file_systems_errors_become_a_write_error(tmp_path):
+    class NetworkError(OSError):  # as requests' ConnectionError is: an OSError without an errno
+        pass
+
+    with pytest.raises(NetworkError):
+        with store_mod.atomic_path(tmp_path / "part.nc"):
+            raise NetworkError("connection refused")
+    with pytest.raises(StoreError, match=r"part.nc: cannot be written \(No space left on device\)"):
+        with store_mod.atomic_path(tmp_path / "part.nc"):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    assert list(tmp_path.iterdir()) == []

@@ -112,7 +112,7 @@ def _is_path(annotation: Any) -> bool:
     return annotation is Path or Path in get_args(annotation) or any(Path in get_args(a) for a in get_args(annotation))
 
 
-def _check_args(fn: Callable[..., Any], flags: dict[str, str], kwargs: dict[str, Any], paths: set[str]) -> None:
+def _check_args(flags: dict[str, str], kwargs: dict[str, Any], paths: set[str]) -> None:
     """What holds for every command's arguments, before any work: finite numbers, seeds in the
     one seed range, no empty paths."""
     for name, value in kwargs.items():
@@ -142,7 +142,7 @@ def guarded(fn: Callable[..., Any]) -> Callable[..., Any]:
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
-            _check_args(fn, flags, kwargs, paths)
+            _check_args(flags, kwargs, paths)
             return fn(*args, **kwargs)
         except RlhabError as err:
             fail(flag_message(err, flags))

@@ -132,7 +132,7 @@ def _reopen(run_dir: Path, seed: int | None, steps: int | None, device: str) -> 
             ckpt = load_checkpoint(last)
         except RlhabError as err:
             raise StoreError(f"resume {run_dir}: {err}; the run is left as it is", param="resume") from None
-    elif done > 0 or checkpoint_path(run_dir, "best").exists():
+    elif done > 0:  # run.json counts steps only once last.pt holds them; a lone best.pt is redone identically
         raise StoreError(
             f"resume {run_dir}: run.json says {done:,} steps were trained but {last} is missing; resuming would start "
             "again from step 0 and overwrite the run's files (train anew into another folder)",
