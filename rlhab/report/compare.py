@@ -23,7 +23,8 @@ import numpy as np
 
 from rlhab.version import __version__
 from rlhab.errors import RlhabError, StoreError
-from rlhab.metrics import coverage_heatmap
+from rlhab.metrics import check_grid_km, coverage_heatmap
+from rlhab.profile import check_int, check_seed
 from rlhab.report import figures as F
 from rlhab.report.html import report_html
 from rlhab.report.labels import METRICS, controller_name
@@ -34,7 +35,7 @@ from rlhab.report.select import Selection, Team, select_runs
 from rlhab.report.tables import (
     PAIRED_COLUMNS, SUMMARY_COLUMNS, DisplayTable, display_tables, episode_rows, paired_rows, summary_rows,
 )
-from rlhab.runs import csv_text
+from rlhab.runs import check_out_dir, csv_text, folder_lock
 from rlhab.store import Store, atomic_write_bytes, atomic_write_json, atomic_write_text, new_stamped_dir, utc_now
 from rlhab.sweep.state import load_sweep
 
@@ -46,6 +47,8 @@ SCATTERS = (  # (file stem, y metric, title)
 )
 VORONOI_TEAM_SIZES = (4, 5, 6, 12)  # the paper's Voronoi figure
 SNAPSHOTS = 5  # panels of the baseline partitions-over-time figure
+MAX_SHOWN_EPISODES = 32
+MAX_RESAMPLES = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -229,17 +232,17 @@ def compare_report(
 ) -> ReportResult:
     """Build the whole comparison report into `out_dir` (default: a new folder under the store's reports/),
     from the runs given and the finished trials of the sweep folder `sweep`."""
-    if shown_episodes < 1:
-        raise RlhabError(f"shown_episodes {shown_episodes}: must be at least 1", param="shown_episodes")
-    if resamples < 100:
-        raise RlhabError(f"resamples {resamples}: use at least 100", param="resamples")
-    if not grid_km > 0:
-        raise RlhabError(f"grid_km {grid_km}: must be > 0", param="grid_km")
+    check_int("shown_episodes", shown_episodes, 1, MAX_SHOWN_EPISODES)
+    check_int("resamples", resamples, 100, MAX_RESAMPLES)
+    check_seed(seed)
+    out_dir = check_out_dir(out_dir)
     progress = progress or (lambda stage: None)
     progress("reading runs")
     trial_specs, unfinished = sweep_run_specs(sweep) if sweep is not None else ([], [])
     selection = select_runs(store, [*(run_specs or []), *trial_specs] or None, reference)
     selection.missing.extend(unfinished)
+    for team in selection.teams:
+        check_grid_km(grid_km, team.profile.region.coverage_radius_km)
     seed_tables: list[DisplayTable] = []
     if selection.pooled:
         pool_list = pools(selection)
@@ -253,68 +256,66 @@ def compare_report(
     figs, skipped = build_figures(selection, shown_episodes, grid_km, progress)
 
     progress("writing")
-    out = Path(out_dir) if out_dir is not None else default_report_dir(store, reference)
-    if out.exists() and not out.is_dir():
-        raise RlhabError(f"out_dir {out}: exists and is not a folder", param="out_dir")
-    out.mkdir(parents=True, exist_ok=True)
-    files: list[Path] = []
-    for f in figs:
-        atomic_write_bytes(out / f"{f.name}.png", f.png)
-        atomic_write_text(out / f"{f.name}.svg", f.svg)
-        files += [out / f"{f.name}.png", out / f"{f.name}.svg"]
-    csvs = {
-        "summary.csv": csv_text(summary, POOLED_SUMMARY_COLUMNS if selection.pooled else SUMMARY_COLUMNS),
-        "paired.csv": csv_text(paired, POOLED_PAIRED_COLUMNS if selection.pooled else PAIRED_COLUMNS),
-        "episodes.csv": csv_text(episode_rows(selection.teams), ["team", "agents", "profile", "controller", "run", "episode", "seed", "start_time"]),
-    }
-    for name, text in csvs.items():
-        atomic_write_text(out / name, text)
-        files.append(out / name)
-    others = sorted({c for t in selection.teams for c in t.controllers if c != reference})
-    vs = " and ".join(controller_name(c) for c in others) or "(no other controller)"
-    method = [
-        f"Episodes are paired by (seed, episode): {controller_name(reference)} and {vs} flew identical start positions, "
-        "start times and vertical-rate draws; only episodes every run of a team holds are compared.",
-        f"Differences are {vs} − {controller_name(reference)} episode by episode; the interval is a percentile bootstrap "
-        f"of the mean difference ({resamples:,} resamples, seed {seed}).",
-        "TWR: fraction of steps inside the circle, averaged over balloons. Normalised separation: mean pairwise "
-        "distance of the balloons inside over D = 2R, so team sizes compare. Areas on a "
-        f"{grid_km:g} km grid. TWR and coverage over time are shown in percent; the CSV files keep fractions.",
-    ]
-    if selection.pooled:
-        method += pooled_method(resamples, seed)
-    manifest = {
-        "rlhab_version": __version__,
-        "created": utc_now(),
-        "reference": reference,
-        "bootstrap": {"resamples": resamples, "seed": seed, "level": 0.95},
-        "grid_km": grid_km,
-        "teams": [
-            {"team": t.label, "profile": t.profile_name, "agents": t.agents, "episodes": len(t.keys),
-             "runs": {c: str(r.dir) for c, r in t.runs.items()}, "train_runs": {c: str(r.dir) for c, r in t.train_runs.items()},
-             "notes": t.notes}  # fmt: skip
-            for t in selection.teams
-        ],
-        "issues": selection.issues,
-        "missing": selection.missing,
-        "skipped_figures": skipped,
-        "figures": [f.name for f in figs],
-    }
-    if selection.pooled:
-        for entry, team in zip(manifest["teams"], selection.teams):
-            entry["seed"] = team.seed
-        manifest["pooled"] = {"interval": "two-stage bootstrap: seeds, then episodes within each seed", "learning_curve_band": "min-max over seeds"}
-    if sweep is not None:
-        manifest["sweep"] = str(Path(sweep).expanduser().resolve())
-    atomic_write_json(out / "report.json", manifest)
-    files.append(out / "report.json")
-    html = report_html(
-        "rlhab: " + " and ".join([controller_name(reference), *[controller_name(c) for c in others]]) + " compared",
-        selection, tables, figs, method, utc_now(), __version__, list(csvs), skipped, seed_tables,
-    )
-    html_path = out / "report.html"
-    atomic_write_text(html_path, html)
-    files.append(html_path)
+    out = out_dir if out_dir is not None else default_report_dir(store, reference)
+    with folder_lock(out, "out_dir"):
+        files: list[Path] = []
+        for f in figs:
+            atomic_write_bytes(out / f"{f.name}.png", f.png)
+            atomic_write_text(out / f"{f.name}.svg", f.svg)
+            files += [out / f"{f.name}.png", out / f"{f.name}.svg"]
+        csvs = {
+            "summary.csv": csv_text(summary, POOLED_SUMMARY_COLUMNS if selection.pooled else SUMMARY_COLUMNS),
+            "paired.csv": csv_text(paired, POOLED_PAIRED_COLUMNS if selection.pooled else PAIRED_COLUMNS),
+            "episodes.csv": csv_text(episode_rows(selection.teams), ["team", "agents", "profile", "controller", "run", "episode", "seed", "start_time"]),
+        }
+        for name, text in csvs.items():
+            atomic_write_text(out / name, text)
+            files.append(out / name)
+        others = sorted({c for t in selection.teams for c in t.controllers if c != reference})
+        vs = " and ".join(controller_name(c) for c in others) or "(no other controller)"
+        method = [
+            f"Episodes are paired by (seed, episode): {controller_name(reference)} and {vs} flew identical start positions, "
+            "start times and vertical-rate draws; only episodes every run of a team holds are compared.",
+            f"Differences are {vs} − {controller_name(reference)} episode by episode; the interval is a percentile bootstrap "
+            f"of the mean difference ({resamples:,} resamples, seed {seed}).",
+            "TWR: fraction of steps inside the circle, averaged over balloons. Normalised separation: mean pairwise "
+            "distance of the balloons inside over D = 2R, so team sizes compare. Areas on a "
+            f"{grid_km:g} km grid. TWR and coverage over time are shown in percent; the CSV files keep fractions.",
+        ]
+        if selection.pooled:
+            method += pooled_method(resamples, seed)
+        manifest = {
+            "rlhab_version": __version__,
+            "created": utc_now(),
+            "reference": reference,
+            "bootstrap": {"resamples": resamples, "seed": seed, "level": 0.95},
+            "grid_km": grid_km,
+            "teams": [
+                {"team": t.label, "profile": t.profile_name, "agents": t.agents, "episodes": len(t.keys),
+                 "runs": {c: str(r.dir) for c, r in t.runs.items()}, "train_runs": {c: str(r.dir) for c, r in t.train_runs.items()},
+                 "notes": t.notes}  # fmt: skip
+                for t in selection.teams
+            ],
+            "issues": selection.issues,
+            "missing": selection.missing,
+            "skipped_figures": skipped,
+            "figures": [f.name for f in figs],
+        }
+        if selection.pooled:
+            for entry, team in zip(manifest["teams"], selection.teams):
+                entry["seed"] = team.seed
+            manifest["pooled"] = {"interval": "two-stage bootstrap: seeds, then episodes within each seed", "learning_curve_band": "min-max over seeds"}
+        if sweep is not None:
+            manifest["sweep"] = str(Path(sweep).expanduser().resolve())
+        atomic_write_json(out / "report.json", manifest)
+        files.append(out / "report.json")
+        html = report_html(
+            "rlhab: " + " and ".join([controller_name(reference), *[controller_name(c) for c in others]]) + " compared",
+            selection, tables, figs, method, utc_now(), __version__, list(csvs), skipped, seed_tables,
+        )
+        html_path = out / "report.html"
+        atomic_write_text(html_path, html)
+        files.append(html_path)
     return ReportResult(out, html_path, files, selection, tables, summary, paired, skipped, seed_tables)
 
 
