@@ -6,15 +6,18 @@ object. Timings are wall-clock medians over repeats, on whatever machine runs th
 
 from __future__ import annotations
 
+import copy
 import platform
 import time
 from typing import Callable
 
 import numpy as np
+import torch
 
 from rlhab.baseline import VoronoiController
 from rlhab.errors import RlhabError
-from rlhab.marl.qmix import QMIXConfig, Trainer
+from rlhab.marl.networks import AgentNet, build_mixer
+from rlhab.marl.qmix import QMIXConfig, Trainer, set_torch_threads
 from rlhab.marl.replay import ReplayBuffer
 from rlhab.marl.vec import CoverageVecEnv, coverage_replay_fields
 from rlhab.metrics import episode_metrics
@@ -61,6 +64,8 @@ def bench_sim(batch_sizes=(16, 64, 256, 1024), min_seconds: float = 1.0, repeats
                     break
             rates.append(n * E * profile.agents / el)
         out["sim_batches"][str(E)] = float(np.median(rates))
+    if "256" in out["sim_batches"]:
+        out["sim_agent_steps_per_s_batch_256"] = out["sim_batches"]["256"]
     best = max(out["sim_batches"], key=lambda k: out["sim_batches"][k])
     out["sim_agent_steps_per_s"] = out["sim_batches"][best]
     out["sim_best_batch"] = int(best)
@@ -68,34 +73,90 @@ def bench_sim(batch_sizes=(16, 64, 256, 1024), min_seconds: float = 1.0, repeats
 
 
 def bench_train(min_seconds: float = 10.0, repeats: int = 1) -> dict:
-    """QMIX training on six_agents.yaml's own settings: env-steps/s including updates, updates/s,
-    replay bytes per transition; also the paper's 4 x 256 agent network at the same ratio."""
+    """QMIX training on six_agents.yaml's own settings (its decision interval, batch, networks and
+    updates per env step): env-steps/s and updates/s including everything, the full update alone
+    (sampling, decoding, TD step: `train_full_updates_per_s`) against a naive bare update of the
+    same networks timed in the same run, replay bytes per transition; also the paper's 4 x 256
+    agent network at the same ratio."""
 
     profile, winds, sim, _ = _setup()
     out: dict = {}
     for label, hidden in (("", None), ("_paper_net", (256, 256, 256, 256))):
         cfg = QMIXConfig.from_profile(profile, learning_starts=0, buffer_size=200_000, hidden_sizes=hidden)
-        rates, urates = [], []
+        rates, urates, frates, brates = [], [], [], []
         for _ in range(repeats):
-            tr = Trainer(cfg, CoverageVecEnv(sim, cfg.num_envs, 0))
-            for _ in range(3):  # replay past a batch, first updates done
+            tr = Trainer(cfg, CoverageVecEnv(sim, cfg.num_envs, 0, cfg.decision_interval_steps))
+            for _ in range(2):  # replay past a batch, first updates done
                 tr.iterate()
+            in_updates = [0.0]
+            updates = tr._updates
+
+            def timed(n: int) -> None:
+                t = time.perf_counter()
+                updates(n)
+                in_updates[0] += time.perf_counter() - t
+
+            tr._updates = timed
             n0, u0, t0 = tr.env_steps, tr.learner.updates, time.perf_counter()
             while (el := time.perf_counter() - t0) < min_seconds or tr.env_steps - n0 < 5 * cfg.num_envs:
                 tr.iterate()
             rates.append((tr.env_steps - n0) / el)
             urates.append((tr.learner.updates - u0) / el)
+            frates.append((tr.learner.updates - u0) / in_updates[0])
+            if not label:
+                brates.append(_bare_updates_per_s(cfg, tr.venv, max(min_seconds / 2, 0.2)))
         out[f"train_env_steps_per_s{label}"] = float(np.median(rates))
         out[f"train_updates_per_s{label}"] = float(np.median(urates))
+        out[f"train_full_updates_per_s{label}"] = float(np.median(frates))
         if not label:
+            out["train_bare_updates_per_s"] = float(np.median(brates))
+            out["train_full_over_bare"] = out["train_full_updates_per_s"] / out["train_bare_updates_per_s"]
             out["train_env_steps_per_update"] = round(1 / cfg.updates_per_env_step, 2)
             out["train_num_envs"] = cfg.num_envs
+            out["train_decision_interval_steps"] = cfg.decision_interval_steps
             out["train_hidden_sizes"] = "x".join(map(str, cfg.hidden_sizes))
             out["train_bytes_per_transition"] = tr.replay.bytes_per_transition()
+            out["train_torch_threads"] = torch.get_num_threads()
     eleven = ReplayBuffer(1, coverage_replay_fields(11), 11).bytes_per_transition()
     out["train_bytes_per_transition_11_agents"] = eleven
     out["train_replay_1e6_11_agents_mb"] = eleven * 1e6 / 2**20
     return out
+
+
+def _bare_updates_per_s(cfg: QMIXConfig, venv, min_seconds: float) -> float:
+    """Updates/s of a naive bare TD step of the same networks and batch: the agent MLP on s and
+    s' (online and target), the target and online QMIX mixers, the loss, backward, clipping and a
+    default Adam, on fixed random tensors: no sampling, no observations, no tricks."""
+    B, N, D, S = cfg.batch_size, venv.n_agents, venv.obs_size, venv.state_size
+    gen = torch.Generator().manual_seed(0)
+    obs, next_obs = torch.rand(B, N, D, generator=gen), torch.rand(B, N, D, generator=gen)
+    state, next_state = torch.rand(B, S, generator=gen), torch.rand(B, S, generator=gen)
+    action, reward = torch.randint(0, venv.n_actions, (B, N, 1), generator=gen), torch.rand(B, 1, generator=gen)
+    agent = AgentNet(D, N, venv.n_actions, cfg.hidden_sizes)
+    mixer = build_mixer(cfg.mixer, N, S, cfg.mixer_embed_dim)
+    target_agent, target_mixer = copy.deepcopy(agent), copy.deepcopy(mixer)
+    params = [*agent.parameters(), *mixer.parameters()]
+    opt = torch.optim.Adam(params, lr=cfg.lr)
+
+    def update() -> None:
+        with torch.no_grad():
+            a_star = agent(next_obs).argmax(-1, keepdim=True)
+            q_next = target_mixer(target_agent(next_obs).gather(-1, a_star).squeeze(-1), next_state)
+            y = reward + cfg.gamma * q_next
+        q = mixer(agent(obs).gather(-1, action).squeeze(-1), state)
+        loss = torch.nn.functional.mse_loss(q, y)
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
+        opt.step()
+
+    for _ in range(3):
+        update()
+    n, t0 = 0, time.perf_counter()
+    while (el := time.perf_counter() - t0) < min_seconds or n < 5:
+        update()
+        n += 1
+    return n / el
 
 
 def bench_baseline(min_seconds: float = 1.0, repeats: int = 1, batch: int = 128) -> dict:
@@ -169,14 +230,19 @@ def bench_report(min_seconds: float = 1.0, repeats: int = 1) -> dict:
 BENCHMARKS: dict[str, Callable[..., dict]] = {"sim": bench_sim, "train": bench_train, "baseline": bench_baseline, "report": bench_report}
 
 
-def run_benchmarks(names: list[str] | None = None, quick: bool = False) -> dict:
+def run_benchmarks(names: list[str] | None = None, quick: bool = False, threads: int | None = None) -> dict:
+    """The benchmarks `names` (default: all) merged into one dict; torch on `threads` CPU threads
+    (default 1, as `rlhab train` runs)."""
     import os
+
+    set_torch_threads(threads)
 
     result = {
         "rlhab_version": __version__,
         "python": platform.python_version(),
         "machine": platform.machine(),
         "cpus": os.cpu_count(),
+        "torch_threads": torch.get_num_threads(),
     }
     for name in names or list(BENCHMARKS):
         if name not in BENCHMARKS:

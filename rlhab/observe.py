@@ -72,8 +72,12 @@ class Observer:
         # teammate j of balloon i, in index order without i: [N, N - 1]
         self.others = np.array([[j for j in range(self.N) if j != i] for i in range(self.N)], dtype=np.int64).reshape(self.N, self.N - 1)
 
-    def __call__(self, now: ForecastView) -> Observed:
-        """Observations of the balloons where `now` (a view placed with `at`) has them."""
+    def __call__(self, now: ForecastView, cached: bool = True) -> Observed:
+        """Observations of the balloons where `now` (a view placed with `at`) has them.
+
+        `cached` reuses the forecast columns of the last call for balloons still in their cell and
+        data interval (stepping a batch); points unrelated to the last call's (replay rows) pass
+        False, which spares the comparison and keeps the cache for the stepping batch."""
         x, y, h = now.x_km, now.y_km, now.alt_km
         (E, N), L, R = x.shape, self.L, self.R
         team = team_terms(x, y, h, R)
@@ -92,7 +96,7 @@ class Observer:
         np.divide(np.arctan2(-x, -y) % (2 * np.pi), 2 * np.pi, out=bearing_n, casting="same_kind")
 
         # wind column: forecast at the balloon's position and time, on the observation levels
-        uv, out_fc = now.forecast_column(now.time_s[:, None], x, y, self.column_cache)  # [E, N, L]
+        uv, out_fc = now.forecast_column(now.time_s[:, None], x, y, self.column_cache if cached else None)  # [E, N, L]
         home = (-x - 1j * y).astype(np.complex64)  # direction to the centre, as u + i v
         home = home / np.maximum(np.abs(home), 1e-9).astype(np.float32)
         np.clip(0.5 + (self.levels_km[None, None, :] - h[..., None].astype(np.float32)) / (2 * band), 0.0, 1.0, out=wind[..., 0])

@@ -17,11 +17,12 @@ def register(app: typer.Typer) -> None:
         json_: bool = typer.Option(False, "--json", help="print one JSON object"),
         only: Optional[list[str]] = typer.Option(None, "--only", help="run just these benchmarks (sim, baseline, train, report)"),
         quick: bool = typer.Option(False, "--quick", help="short timings, for a smoke run"),
+        threads: Optional[int] = typer.Option(None, "--threads", help="torch CPU threads (default: 1, as rlhab train)"),
     ) -> None:
         """Measure simulator agent-steps/s (and the other hot paths) on this machine."""
         from rlhab.bench import run_benchmarks  # pulls in torch: only when benchmarking
 
-        result = run_benchmarks(only, quick=quick)
+        result = run_benchmarks(only, quick=quick, threads=threads)
         if json_:
             typer.echo(json.dumps(result, sort_keys=True))
             return

@@ -21,7 +21,7 @@ def register(app: typer.Typer) -> None:
         out: Optional[Path] = typer.Option(None, "--out", help="run folder (default: a new one under the store's runs/train/)"),
         resume: Optional[Path] = typer.Option(None, "--resume", help="continue the run in this folder from its last checkpoint"),
         device: str = typer.Option("cpu", "--device", help="cpu or cuda"),
-        threads: Optional[int] = typer.Option(None, "--threads", help="torch CPU threads (default: torch's choice)"),
+        threads: Optional[int] = typer.Option(None, "--threads", help="torch CPU threads (default: 1, which never oversubscribes shared cores)"),
     ) -> None:
         """Train QMIX (centralised training, decentralised execution); Ctrl-C saves and stops, --resume continues."""
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn

@@ -16,7 +16,7 @@ from typing import Callable
 from rlhab.controllers.policy import QMIXController
 from rlhab.errors import RlhabError
 from rlhab.marl.policy import QMIXPolicy, load_checkpoint
-from rlhab.marl.qmix import check_device
+from rlhab.marl.qmix import check_device, set_torch_threads
 from rlhab.metrics import DEFAULT_GRID_KM, episode_metrics, summarize_rows
 from rlhab.rollout import rollout
 from rlhab.runs import CHECKPOINTS, existing_checkpoint, partial_dir, read_profile, write_run
@@ -57,6 +57,7 @@ def evaluate_run(
     ck_path = existing_checkpoint(train_dir, checkpoint)
     profile = read_profile(train_dir)
     check_device(device)
+    set_torch_threads(1)  # small batched forwards: more threads only contend with other processes
     sd = load_checkpoint(ck_path)
     policy = QMIXPolicy.from_checkpoint(sd, device)
     if policy.spec["n_agents"] != profile.agents or policy.spec["obs_size"] != profile.obs_size():

@@ -42,8 +42,13 @@ class AgentNet(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """obs [..., N, D] -> Q [..., N, n_actions]."""
+        return self.net(self.inputs(obs))
+
+    def inputs(self, obs: torch.Tensor) -> torch.Tensor:
+        """The network's input [..., N, D + N]: each observation with its agent's one-hot id. Built
+        once per batch, it serves the online and the target network alike (`self.net(inputs)`)."""
         ids = self.agent_ids.expand(*obs.shape[:-2], self.n_agents, self.n_agents)
-        return self.net(torch.cat([obs, ids.to(obs.dtype)], dim=-1))
+        return torch.cat([obs, ids.to(obs.dtype)], dim=-1)
 
 
 class QMixer(nn.Module):
@@ -66,7 +71,7 @@ class QMixer(nn.Module):
         """q [B, N], state [B, S] -> Q_tot [B, 1]."""
         B, H, E = q.shape[0], self.hypernet_dim, self.embed_dim
         h = self.state_in(state)
-        h_w1, h_w2, h_v = (torch.relu(x) for x in h[:, : 2 * H + E].split([H, H, E], dim=1))
+        h_w1, h_w2, h_v = torch.relu(h[:, : 2 * H + E]).split([H, H, E], dim=1)  # one relu for the three
         b1 = h[:, 2 * H + E :].view(B, 1, E)
         w1 = torch.abs(self.w1_out(h_w1)).view(B, self.n_agents, E)
         hidden = nn.functional.elu(torch.bmm(q.view(B, 1, self.n_agents), w1) + b1)  # [B, 1, E]

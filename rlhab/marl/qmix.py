@@ -23,13 +23,15 @@ the online networks every `target_update_interval` updates, or softly by tau eac
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import math
 import signal
 import threading
 import time
 from dataclasses import dataclass
-from typing import Callable, Literal
+from concurrent.futures import ThreadPoolExecutor
+from typing import Callable, Literal, NamedTuple
 
 import numpy as np
 import torch
@@ -87,6 +89,22 @@ def check_device(device: str) -> None:
         raise RlhabError(f"device cuda: CUDA is not available here (torch {torch.__version__}); use device=cpu", param="device")
 
 
+def set_torch_threads(threads: int | None = None) -> int:
+    """Set torch's CPU threads for this process to `threads`, or 1 by default; returns the count.
+
+    One thread by default because torch's own default (one per core) spins for the cores as soon
+    as another process runs: beside one busy process a training slowed about 40x. Inter-op threads
+    are set to 1 once per process (rlhab runs no parallel graphs; torch allows setting it only once).
+    """
+    if threads is not None and threads < 1:
+        raise RlhabError(f"threads {threads}: must be at least 1", param="threads")
+    torch.set_num_threads(threads or 1)
+    with contextlib.suppress(RuntimeError):  # already set, or inter-op work has started
+        if torch.get_num_interop_threads() != 1:
+            torch.set_num_interop_threads(1)
+    return torch.get_num_threads()
+
+
 def linear_epsilon(cfg: QMIXConfig, env_steps: int) -> float:
     frac = min(env_steps / cfg.epsilon_decay_steps, 1.0)
     return cfg.epsilon_start + frac * (cfg.epsilon_end - cfg.epsilon_start)
@@ -113,6 +131,18 @@ def double_q_targets(
         q_next = target_agent(next_obs).gather(-1, a_star).squeeze(-1)  # [B, N] valued by the target
         q_tot_next = target_mixer(q_next, next_state)  # [B, K]
         return reward[:, None] + gamma * (1.0 - terminated.float())[:, None] * q_tot_next
+
+
+class Batch(NamedTuple):
+    """One update's inputs (see `QLearner.prepare`)."""
+
+    x: torch.Tensor  # [B, N, D + N] agent inputs at t (observation and one-hot id)
+    state: torch.Tensor  # [B, S]
+    action: torch.Tensor  # [B, N, 1] int64
+    reward: torch.Tensor  # [B] scaled by reward_scale
+    x_next: torch.Tensor  # [B, N, D + N] agent inputs at t + 1
+    next_state: torch.Tensor  # [B, S]
+    terminated: torch.Tensor  # [B] bool
 
 
 class QLearner:
@@ -148,13 +178,24 @@ class QLearner:
         random_a = rng.integers(0, self.n_actions, greedy.shape)
         return np.where(explore, random_a, greedy)
 
+    def prepare(self, obs, state, action, reward, next_obs, next_state, terminated) -> "Batch":
+        """One update's inputs from a batch (tensors on the device): the agent inputs with their ids
+        built once (s' serves the online and the target network), actions as indices, the scaled
+        reward. Pure, so a second thread may prepare the next batch while `learn` runs."""
+        return Batch(self.agent.inputs(obs), state, action.long().unsqueeze(-1), reward * self.cfg.reward_scale,
+                     self.agent.inputs(next_obs), next_state, terminated)  # fmt: skip
+
     def update(self, obs, state, action, reward, next_obs, next_state, terminated) -> tuple[float, float]:
         """One TD step on a batch (tensors on the device); returns (loss, mean Q_tot)."""
+        return self.learn(self.prepare(obs, state, action, reward, next_obs, next_state, terminated))
+
+    def learn(self, b: "Batch") -> tuple[float, float]:
+        """One TD step on a prepared batch; returns (loss, mean Q_tot)."""
         cfg = self.cfg
-        y = double_q_targets(self.agent, self.target_agent, self.target_mixer, next_obs, next_state,
-                             reward * cfg.reward_scale, terminated, cfg.gamma)  # fmt: skip
-        q_taken = self.agent(obs).gather(-1, action.long().unsqueeze(-1)).squeeze(-1)  # [B, N]
-        q_tot = self.mixer(q_taken, state)  # [B, K]
+        y = double_q_targets(self.agent.net, self.target_agent.net, self.target_mixer, b.x_next, b.next_state,
+                             b.reward, b.terminated, cfg.gamma)  # fmt: skip
+        q_taken = self.agent.net(b.x).gather(-1, b.action).squeeze(-1)  # [B, N]
+        q_tot = self.mixer(q_taken, b.state)  # [B, K]
         loss = nn.functional.mse_loss(q_tot, y)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -201,8 +242,9 @@ def _rng(seed: int, stream: int) -> np.random.Generator:
 class Trainer:
     """Everything a run is: learner, replay, environments, counters, RNGs. `state_dict` is a checkpoint."""
 
-    def __init__(self, cfg: QMIXConfig, venv: VecEnv):
+    def __init__(self, cfg: QMIXConfig, venv: VecEnv, overlap: bool = True):
         self.cfg, self.venv = cfg, venv
+        self.overlap, self._pool = bool(overlap), None  # decode the next batch during an update (same results)
         self.learner = QLearner(cfg, venv.n_agents, venv.obs_size, venv.state_size, venv.n_actions)
         self.replay = ReplayBuffer(cfg.buffer_size, venv.replay_fields, venv.n_agents)
         self.act_rng, self.sample_rng = _rng(cfg.seed, 1), _rng(cfg.seed, 2)
@@ -237,15 +279,29 @@ class Trainer:
         return out.finished
 
     def _updates(self, n: int) -> None:
-        """n updates; their batches are sampled and decoded together (one observer call)."""
-        cfg, dev = self.cfg, self.learner.device
-        rows = self.replay.sample(n * cfg.batch_size, self.sample_rng)
-        obs, state, next_obs, next_state = self.venv.decode(rows)
-        t = lambda a: torch.as_tensor(np.ascontiguousarray(a), device=dev)  # noqa: E731
-        tensors = [t(obs), t(state), t(rows["action"]), t(rows["reward"]), t(next_obs), t(next_state), t(rows["terminated"])]
-        B = cfg.batch_size
+        """n updates on n batches sampled together. With `overlap`, a second thread decodes and
+        prepares batch k + 1 while update k runs (torch and most of numpy release the GIL); without
+        it, one observer call decodes them all. The same rows, the same numbers, either way."""
+        B, rows = self.cfg.batch_size, self.replay.sample(n * self.cfg.batch_size, self.sample_rng)
+        if not self.overlap:
+            batch = self._prepare(rows)
+            for k in range(n):
+                self.recent_losses.append(self.learner.learn(Batch(*(x[k * B : (k + 1) * B] for x in batch))))
+            return
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="rlhab-decode")
+        chunk = lambda k: {name: a[k * B : (k + 1) * B] for name, a in rows.items()}  # noqa: E731
+        ahead = self._pool.submit(self._prepare, chunk(0))
         for k in range(n):
-            self.recent_losses.append(self.learner.update(*(x[k * B : (k + 1) * B] for x in tensors)))
+            batch = ahead.result()
+            if k + 1 < n:
+                ahead = self._pool.submit(self._prepare, chunk(k + 1))
+            self.recent_losses.append(self.learner.learn(batch))
+
+    def _prepare(self, rows: dict[str, np.ndarray]) -> Batch:
+        obs, state, next_obs, next_state = self.venv.decode(rows)
+        t = lambda a: torch.as_tensor(np.ascontiguousarray(a), device=self.learner.device)  # noqa: E731
+        return self.learner.prepare(t(obs), t(state), t(rows["action"]), t(rows["reward"]), t(next_obs), t(next_state), t(rows["terminated"]))
 
     def pop_losses(self) -> tuple[float | None, float | None]:
         if not self.recent_losses:

@@ -18,7 +18,7 @@ import torch
 
 from rlhab.errors import RlhabError, StoreError
 from rlhab.marl.policy import QMIXPolicy, load_checkpoint, save_checkpoint
-from rlhab.marl.qmix import Callbacks, QMIXConfig, Trainer, check_device, train
+from rlhab.marl.qmix import Callbacks, QMIXConfig, Trainer, check_device, set_torch_threads, train
 from rlhab.marl.vec import EVAL_SEED_OFFSET, TRAIN_SEED_OFFSET, CoverageVecEnv
 from rlhab.profile import Profile, load_profile
 from rlhab.runs import (
@@ -78,15 +78,14 @@ def train_run(
     The Ctrl-C of a user writes last.pt and re-raises KeyboardInterrupt after the folder is whole.
     `winds` (a loaded `WindPair` for the profile) saves loading them again; `started(run_dir)` is
     called once the folder is set up and training begins. `threads` sets torch's CPU threads for
-    the process (None: torch's choice); `profile` None is the default profile.
+    the process (None: 1); `profile` None is the default profile.
     """
     if steps is not None and steps < 1:
         raise RlhabError(f"steps {steps}: must be at least 1", param="steps")
     if threads is not None and threads < 1:
         raise RlhabError(f"threads {threads}: must be at least 1", param="threads")
     check_device(device)
-    if threads:
-        torch.set_num_threads(threads)
+    set_torch_threads(threads)  # 1 unless asked: never oversubscribes shared cores
     store = store or Store.default()
     meta_prev: dict = {}
     ckpt = None

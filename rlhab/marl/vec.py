@@ -190,7 +190,7 @@ class CoverageVecEnv:
         cat = lambda a, b: np.concatenate([a, b]).astype(np.float64)  # noqa: E731
         t = np.concatenate([rows["time_s"], rows["time_s"] + self.decision_steps * self.sim.dt_s])
         both = self.view.placed(t, cat(rows["x_km"], rows["next_x_km"]), cat(rows["y_km"], rows["next_y_km"]), cat(rows["alt_km"], rows["next_alt_km"]))
-        o = self.observer(both)
+        o = self.observer(both, cached=False)  # random rows: nothing to reuse
         return o.obs[:B], o.state[:B], o.obs[B:], o.state[B:]
 
     def state_dict(self) -> dict:
