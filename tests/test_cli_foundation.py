@@ -122,6 +122,7 @@ def test_bench_quick_json_reports_agent_steps_per_second(embedded_home):
     assert max(batches) >= 256 and all(v > 0 for v in batches.values())
     assert report["sim_agent_steps_per_s"] == max(batches.values())
     assert batches[report["sim_best_batch"]] == report["sim_agent_steps_per_s"]
+    assert report["sim_agent_steps_per_s_batch_256"] == batches[256]
 
 
 def test_bench_unknown_benchmark_exits_2():

@@ -164,3 +164,7 @@ def test_bench_train_reports_rate_updates_and_replay_bytes(embedded_home):
     assert figures["train_env_steps_per_update"] == 40  # the bundled profile's explicit ratio
     assert figures["train_bytes_per_transition"] == 163
     assert figures["train_bytes_per_transition_11_agents"] == 288
+    # the full update (sampling, decoding, TD step) against a naive bare one, timed in the same run
+    assert figures["train_bare_updates_per_s"] > 0 and figures["train_full_updates_per_s"] > 0
+    assert figures["train_decision_interval_steps"] == 10  # the profile's own settings
+    assert figures["torch_threads"] == 1

@@ -9,9 +9,9 @@ import torch
 from qmix_helpers import TwoStepGame
 from rlhab.errors import RlhabError
 from rlhab.marl.networks import MIXERS
-from rlhab.marl.qmix import QMIXConfig, Trainer, check_device, double_q_targets, linear_epsilon, train
+from rlhab.marl.qmix import QMIXConfig, Trainer, check_device, double_q_targets, linear_epsilon, set_torch_threads, train
 from rlhab.marl.replay import ReplayBuffer
-from rlhab.marl.vec import ParallelVecEnv, coverage_replay_fields
+from rlhab.marl.vec import CoverageVecEnv, ParallelVecEnv, coverage_replay_fields
 from rlhab.profile import QMIXSection
 
 
@@ -130,3 +130,54 @@ def test_loading_a_checkpoint_into_a_trainer_with_another_buffer_size_names_it()
     with pytest.raises(RlhabError, match="buffer_size 50: the checkpoint's replay holds 100 transitions") as info:
         other.load_state_dict(trainer.state_dict())
     assert info.value.param == "buffer_size"
+
+
+def _coverage_trainer(winds6, overlap: bool) -> Trainer:
+    from rlhab.profile import load_profile
+    from rlhab.sim import Simulator
+
+    profile = load_profile("six_agents.yaml", {"episode.steps": 40})
+    cfg = QMIXConfig.from_profile(profile, num_envs=8, batch_size=16, learning_starts=64, buffer_size=500,
+                                  hidden_sizes=(16,), mixer_embed_dim=8, updates_per_env_step=0.1, target_update_interval=3)  # fmt: skip
+    return Trainer(cfg, CoverageVecEnv(Simulator(profile, winds6), cfg.num_envs, 0, cfg.decision_interval_steps), overlap=overlap)
+
+
+def test_decoding_the_next_batch_in_a_second_thread_changes_no_number(winds6):
+    """The overlap of decoding with the update is a speed setting only: the same losses in the
+    same order, the same weights, bit for bit."""
+    runs = []
+    for overlap in (False, True):
+        tr = _coverage_trainer(winds6, overlap)
+        losses = []
+        for _ in range(12):
+            tr.iterate()
+            losses += tr.recent_losses
+            tr.recent_losses = []
+        runs.append((losses, [p.detach().clone() for p in tr.learner.params], tr.learner.updates))
+    (l0, w0, n0), (l1, w1, n1) = runs
+    assert n0 == n1 > 10 and l0 == l1
+    assert all(torch.equal(a, b) for a, b in zip(w0, w1))
+
+
+def test_update_is_prepare_then_learn_on_the_same_numbers(winds6):
+    a, b = _coverage_trainer(winds6, False), _coverage_trainer(winds6, False)
+    for _ in range(3):
+        a.iterate()
+    rows = a.replay.sample(16, np.random.default_rng(0))
+    obs, state, next_obs, next_state = a.venv.decode(rows)
+    t = lambda x: torch.as_tensor(np.ascontiguousarray(x))  # noqa: E731
+    raw = (t(obs), t(state), t(rows["action"]), t(rows["reward"]), t(next_obs), t(next_state), t(rows["terminated"]))
+    b.learner.load_state_dict(a.learner.state_dict())
+    assert a.learner.update(*raw) == b.learner.learn(b.learner.prepare(*raw))
+
+
+def test_torch_threads_default_to_one_and_refuse_zero():
+    before = torch.get_num_threads()
+    try:
+        assert set_torch_threads() == 1 and torch.get_num_threads() == 1
+        assert torch.get_num_interop_threads() == 1
+        with pytest.raises(RlhabError, match="threads 0: must be at least 1") as info:
+            set_torch_threads(0)
+        assert info.value.param == "threads"
+    finally:
+        torch.set_num_threads(before)

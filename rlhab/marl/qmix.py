@@ -279,23 +279,22 @@ class Trainer:
         return out.finished
 
     def _updates(self, n: int) -> None:
-        """n updates on n batches sampled together. With `overlap`, a second thread decodes and
-        prepares batch k + 1 while update k runs (torch and most of numpy release the GIL); without
-        it, one observer call decodes them all. The same rows, the same numbers, either way."""
+        """n updates on n batches sampled together, each decoded on its own (small arrays stay in
+        cache). With `overlap`, a second thread decodes and prepares batch k + 1 while update k
+        runs (torch and most of numpy release the GIL): the same rows, the same numbers."""
         B, rows = self.cfg.batch_size, self.replay.sample(n * self.cfg.batch_size, self.sample_rng)
+        chunks = ({name: a[k * B : (k + 1) * B] for name, a in rows.items()} for k in range(n))
         if not self.overlap:
-            batch = self._prepare(rows)
-            for k in range(n):
-                self.recent_losses.append(self.learner.learn(Batch(*(x[k * B : (k + 1) * B] for x in batch))))
+            for chunk in chunks:
+                self.recent_losses.append(self.learner.learn(self._prepare(chunk)))
             return
         if self._pool is None:
             self._pool = ThreadPoolExecutor(1, thread_name_prefix="rlhab-decode")
-        chunk = lambda k: {name: a[k * B : (k + 1) * B] for name, a in rows.items()}  # noqa: E731
-        ahead = self._pool.submit(self._prepare, chunk(0))
+        ahead = self._pool.submit(self._prepare, next(chunks))
         for k in range(n):
             batch = ahead.result()
             if k + 1 < n:
-                ahead = self._pool.submit(self._prepare, chunk(k + 1))
+                ahead = self._pool.submit(self._prepare, next(chunks))
             self.recent_losses.append(self.learner.learn(batch))
 
     def _prepare(self, rows: dict[str, np.ndarray]) -> Batch:

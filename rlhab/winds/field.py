@@ -15,6 +15,7 @@ Pure arrays: reading files and the ERA5 layout are `rlhab.winds.layout`'s busine
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -243,13 +244,14 @@ class WindField:
     def _dalt_km(self) -> float:
         return float(self.alt_km[1] - self.alt_km[0])
 
-    @property
+    @cached_property
     def _offsets_at(self) -> np.ndarray:
+        """Flat offsets of a point's 16 corners from its base index (computed once per field)."""
         T, NY, NX, K = self.uv.shape
         return (np.array([0, NY * NX * K])[:, None, None, None] + np.array([0, NX * K])[None, :, None, None]
                 + np.array([0, K])[None, None, :, None] + np.array([0, 1])[None, None, None, :]).reshape(-1)
 
-    @property
+    @cached_property
     def _offsets_column(self) -> np.ndarray:
         T, NY, NX, K = self.uv.shape
         return (np.array([0, NY * NX])[:, None, None] + np.array([0, NX])[None, :, None] + np.array([0, 1])[None, None, :]).reshape(-1)
