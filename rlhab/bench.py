@@ -88,21 +88,13 @@ def bench_train(min_seconds: float = 10.0, repeats: int = 1) -> dict:
             tr = Trainer(cfg, CoverageVecEnv(sim, cfg.num_envs, 0, cfg.decision_interval_steps))
             for _ in range(2):  # replay past a batch, first updates done
                 tr.iterate()
-            in_updates = [0.0]
-            updates = tr._updates
-
-            def timed(n: int) -> None:
-                t = time.perf_counter()
-                updates(n)
-                in_updates[0] += time.perf_counter() - t
-
-            tr._updates = timed
+            in_updates = _time_updates(tr)
             n0, u0, t0 = tr.env_steps, tr.learner.updates, time.perf_counter()
             while (el := time.perf_counter() - t0) < min_seconds or tr.env_steps - n0 < 5 * cfg.num_envs:
                 tr.iterate()
             rates.append((tr.env_steps - n0) / el)
             urates.append((tr.learner.updates - u0) / el)
-            frates.append((tr.learner.updates - u0) / in_updates[0])
+            frates.append((tr.learner.updates - u0) / in_updates())
             if not label:
                 brates.append(_bare_updates_per_s(cfg, tr.venv, max(min_seconds / 2, 0.2)))
         out[f"train_env_steps_per_s{label}"] = float(np.median(rates))
@@ -121,6 +113,19 @@ def bench_train(min_seconds: float = 10.0, repeats: int = 1) -> dict:
     out["train_bytes_per_transition_11_agents"] = eleven
     out["train_replay_1e6_11_agents_mb"] = eleven * 1e6 / 2**20
     return out
+
+
+def _time_updates(tr: Trainer) -> Callable[[], float]:
+    """Wrap the trainer's updates (sampling, decoding, TD steps) in a clock; returns its reading."""
+    updates, spent = tr._updates, [0.0]
+
+    def timed(n: int) -> None:
+        t = time.perf_counter()
+        updates(n)
+        spent[0] += time.perf_counter() - t
+
+    tr._updates = timed
+    return lambda: spent[0]
 
 
 def _bare_updates_per_s(cfg: QMIXConfig, venv, min_seconds: float) -> float:

@@ -10,7 +10,8 @@ One iteration of the loop:
      go into replay; episodes that hit the time limit restart (truncation, not termination);
   3. `updates_per_env_step` gradient updates are credited per environment step taken (fractions
      carry over), so the learning per environment step does not change with the number of
-     parallel episodes or the decision interval.
+     parallel episodes or the decision interval. A second thread decodes each update's batch
+     from replay while the previous update runs (`Trainer(overlap=...)`): results are identical.
 
 An update samples B transitions and minimises (Q_tot(s, a) - y)^2 with the double-Q target
 
@@ -29,8 +30,8 @@ import math
 import signal
 import threading
 import time
-from dataclasses import dataclass
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from typing import Callable, Literal, NamedTuple
 
 import numpy as np
@@ -178,7 +179,7 @@ class QLearner:
         random_a = rng.integers(0, self.n_actions, greedy.shape)
         return np.where(explore, random_a, greedy)
 
-    def prepare(self, obs, state, action, reward, next_obs, next_state, terminated) -> "Batch":
+    def prepare(self, obs, state, action, reward, next_obs, next_state, terminated) -> Batch:
         """One update's inputs from a batch (tensors on the device): the agent inputs with their ids
         built once (s' serves the online and the target network), actions as indices, the scaled
         reward. Pure, so a second thread may prepare the next batch while `learn` runs."""
@@ -189,7 +190,7 @@ class QLearner:
         """One TD step on a batch (tensors on the device); returns (loss, mean Q_tot)."""
         return self.learn(self.prepare(obs, state, action, reward, next_obs, next_state, terminated))
 
-    def learn(self, b: "Batch") -> tuple[float, float]:
+    def learn(self, b: Batch) -> tuple[float, float]:
         """One TD step on a prepared batch; returns (loss, mean Q_tot)."""
         cfg = self.cfg
         y = double_q_targets(self.agent.net, self.target_agent.net, self.target_mixer, b.x_next, b.next_state,
