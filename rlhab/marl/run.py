@@ -19,7 +19,7 @@ import torch
 
 from rlhab.errors import RlhabError, StoreError
 from rlhab.marl.policy import QMIXPolicy, load_checkpoint, save_checkpoint
-from rlhab.marl.qmix import Callbacks, QMIXConfig, Trainer, check_device, train
+from rlhab.marl.qmix import Callbacks, QMIXConfig, Trainer, check_device, set_torch_threads, train
 from rlhab.marl.vec import EVAL_SEED_OFFSET, TRAIN_SEED_OFFSET, CoverageVecEnv
 from rlhab.profile import STEPS_MAX, Profile, check_int, check_seed, load_profile
 from rlhab.runs import (
@@ -80,7 +80,7 @@ def train_run(
     The Ctrl-C of a user writes last.pt and re-raises KeyboardInterrupt after the folder is whole.
     `winds` (a loaded `WindPair` for the profile) saves loading them again; `started(run_dir)` is
     called once the folder is set up and training begins. `threads` sets torch's CPU threads for
-    the process (None: torch's choice); `profile` None is the default profile.
+    the process (None: 1); `profile` None is the default profile.
     """
     if steps is not None:
         check_int("steps", steps, 1, STEPS_MAX)
@@ -89,6 +89,7 @@ def train_run(
     if seed is not None:
         check_seed(seed)
     check_device(device)
+    set_torch_threads(threads)  # 1 unless asked: never oversubscribes shared cores
     store = store or Store.default()
     if resume is not None:
         run_dir = check_out_dir(resume, "resume")
@@ -98,8 +99,6 @@ def train_run(
         cfg = QMIXConfig.from_profile(profile, seed=seed, device=device, total_steps=steps)
         winds = winds if winds is not None else load_winds(profile, store)  # a wind error leaves no folder behind
         run_dir = out if out is not None else store.new_run_dir("train", Path(profile.name).stem)
-    if threads:
-        torch.set_num_threads(threads)
     with folder_lock(run_dir, "resume" if resume is not None else "out"):
         if resume is not None:
             profile, cfg, ckpt, meta_prev = _reopen(run_dir, seed, steps, device)
