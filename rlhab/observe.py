@@ -12,6 +12,11 @@ goal distance in [0, 2]), in this order:
     teammates (5)  per other balloon in index order: x, y (as above); distance to balloon i / 2R
                    (clipped to [0, 1]); altitude; its distance to the centre / R (clipped to [0, 2])
 
+On a polygon region (`rlhab.regions`) R is the region's size sqrt(area / pi), "the centre" is its
+interior target (the pole of inaccessibility, which x, y are taken relative to), and the distance
+feature is 1 - signed distance to the region's edge / size (0 deep inside, 1 on the edge), the
+circle's distance / R by another name; the layout and its size are the same.
+
 The paper's table also lists the shared goal (2 values), but its stated size 6 + 3 L + 5 (N - 1)
 leaves no room for it, and in the region frame the goal is always the origin: it carries no
 information, so the local observation drops it. The global state keeps it:
@@ -60,7 +65,8 @@ class Observer:
     """Builds observations from a forecast-only view; holds only constants derived from the profile."""
 
     def __init__(self, view: ForecastView, profile: Profile):
-        self.R = view.radius_km
+        self.region = view.region
+        self.R = view.region.size_km
         self.lo, self.hi = view.alt_min_km, view.alt_max_km
         self.levels_km = view.levels_km.astype(np.float32)  # [L]
         self.L = len(self.levels_km)
@@ -74,9 +80,10 @@ class Observer:
 
     def __call__(self, now: ForecastView) -> Observed:
         """Observations of the balloons where `now` (a view placed with `at`) has them."""
-        x, y, h = now.x_km, now.y_km, now.alt_km
-        (E, N), L, R = x.shape, self.L, self.R
-        team = team_terms(x, y, h, R)
+        h = now.alt_km
+        (E, N), L, R = h.shape, self.L, self.R
+        team = team_terms(now.x_km, now.y_km, h, self.region)
+        x, y = self.region.relative_km(now.x_km, now.y_km)  # from the target (a circle's: as they are)
         d_goal, pair, inside = team.distance_km, team.pair_km, team.inside
         band = self.hi - self.lo
         # features are written straight into their slices of the output (no stacking copies)
@@ -88,11 +95,11 @@ class Observer:
         np.clip((x / R + 1.0) / 2.0, 0.0, 1.0, out=x_n, casting="same_kind")
         np.clip((y / R + 1.0) / 2.0, 0.0, 1.0, out=y_n, casting="same_kind")
         inside_f[...] = inside
-        np.clip(d_goal / R, 0.0, 2.0, out=dist_n, casting="same_kind")
+        np.clip(self.region.home_ratio(d_goal, now.x_km, now.y_km), 0.0, 2.0, out=dist_n, casting="same_kind")
         np.divide(np.arctan2(-x, -y) % (2 * np.pi), 2 * np.pi, out=bearing_n, casting="same_kind")
 
         # wind column: forecast at the balloon's position and time, on the observation levels
-        uv, out_fc = now.forecast_column(now.time_s[:, None], x, y, self.column_cache)  # [E, N, L]
+        uv, out_fc = now.forecast_column(now.time_s[:, None], now.x_km, now.y_km, self.column_cache)  # [E, N, L]
         home = (-x - 1j * y).astype(np.complex64)  # direction to the centre, as u + i v
         home = home / np.maximum(np.abs(home), 1e-9).astype(np.float32)
         np.clip(0.5 + (self.levels_km[None, None, :] - h[..., None].astype(np.float32)) / (2 * band), 0.0, 1.0, out=wind[..., 0])

@@ -11,15 +11,18 @@ back into the profile.
 from __future__ import annotations
 
 import copy
-import math
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal, Mapping, get_args
 
+import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_serializer, model_validator
 
 from rlhab.errors import ProfileError
+from rlhab.geometry.frame import KM_PER_DEG
+from rlhab.regions import build_region
+from rlhab.regions import parse as region_parse
 from rlhab.rewards import REWARDS
 
 
@@ -43,13 +46,87 @@ class _Section(BaseModel):
 
 
 class Region(_Section):
-    """The coverage circle, centred on the team goal."""
+    """The coverage region: a circle centred on the team goal, or a polygon (`rlhab.regions`).
+
+    The centre is the frame's origin for both. A polygon comes from `polygon` ([lat, lon]
+    vertices) or `geojson` (a file's Polygon or MultiPolygon, holes allowed); `no_fly` (a list
+    of [lat, lon] polygons, or a GeoJSON path) are zones balloons should keep out of.
+    """
 
     name: str = Field("sw-us", description="named region (data box for fetch-era5 / synthetic winds)")
+    shape: Literal["circle", "polygon"] = "circle"
     center_lat: float = Field(35.0, ge=-89.0, le=89.0, description="degrees north")
     center_lon: float = Field(-106.6, ge=-180.0, le=360.0, description="degrees east")
-    coverage_radius_km: float = Field(150.0, gt=0.0, le=2000.0)
+    coverage_radius_km: float = Field(150.0, gt=0.0, le=2000.0, description="the circle's radius (shape: circle)")
     sensor_radius_km: float = Field(50.0, gt=0.0, le=2000.0)
+    polygon: tuple[tuple[float, float], ...] | None = Field(None, description="[lat, lon] vertices (shape: polygon)")
+    geojson: str | None = Field(None, min_length=1, description="GeoJSON Polygon/MultiPolygon file (shape: polygon)")
+    no_fly: tuple[tuple[tuple[float, float], ...], ...] | str | None = Field(None, description="no-fly zones: [lat, lon] polygons or a GeoJSON path")
+
+    @field_validator("polygon")
+    @classmethod
+    def _polygon(cls, v):
+        if v is not None:
+            region_parse.polygon_from_latlon(v)
+        return v
+
+    @field_validator("geojson")
+    @classmethod
+    def _geojson(cls, v):
+        if v is not None:
+            region_parse.read_geojson(v)
+        return v
+
+    @field_validator("no_fly")
+    @classmethod
+    def _no_fly(cls, v):
+        region_parse.no_fly_lonlat(v)
+        return v
+
+    @model_serializer(mode="wrap")
+    def _plain_circle(self, handler):
+        """A circle without zones writes only its 0.1.0 keys, so its profile.yaml stays byte-identical."""
+        data = handler(self)
+        for key in ("polygon", "geojson", "no_fly"):
+            if data.get(key) is None:
+                data.pop(key, None)
+        if data.get("shape") == "circle":
+            data.pop("shape")
+        else:
+            data.pop("coverage_radius_km", None)  # a polygon has no radius
+        return data
+
+    def check(self) -> None:
+        """Cross-key checks (the profile reports them): a polygon's source, its size, free area."""
+        if self.shape == "circle" and (self.polygon is not None or self.geojson is not None):
+            raise ValueError("region.polygon and region.geojson need region.shape: polygon")
+        if self.shape == "polygon":
+            if (self.polygon is None) == (self.geojson is None):
+                raise ValueError("region.shape: polygon needs exactly one of region.polygon ([lat, lon] vertices) or region.geojson (a file)")
+            extent = region_parse.max_extent_km(region_parse.outline_lonlat(self), self.center_lat, self.center_lon)
+            if extent > 2000.0:
+                raise ValueError(f"region.polygon reaches {extent:,.0f} km from the centre (region.center_lat/lon): at most 2,000 km is allowed")
+        try:
+            build_region(self)
+        except ValueError as err:
+            raise ValueError(f"region.no_fly: {err}") from None
+
+    def latlon_bounds(self) -> tuple[float, float, float, float]:
+        """(south, north, west, east) in degrees that the winds must cover (west/east in [-180, 180))."""
+        if self.shape == "circle":
+            clon = (self.center_lon + 180.0) % 360.0 - 180.0
+            dlat = self.coverage_radius_km / KM_PER_DEG
+            dlon = self.coverage_radius_km / (KM_PER_DEG * np.cos(np.deg2rad(self.center_lat)))
+            return self.center_lat - dlat, self.center_lat + dlat, clon - dlon, clon + dlon
+        west, south, east, north = region_parse.outline_lonlat(self).bounds
+        shift = -360.0 if west >= 180.0 else 0.0  # vertices may be given in 0..360 degrees east
+        return south, north, west + shift, east + shift
+
+    def describe(self) -> str:
+        if self.shape == "circle":
+            return f"the coverage circle ({self.coverage_radius_km:g} km around {self.center_lat:g}, {self.center_lon:g})"
+        s, n, w, e = self.latlon_bounds()
+        return f"the coverage polygon (lat {s:.2f}..{n:.2f}, lon {w:.2f}..{e:.2f})"
 
 
 class Episode(_Section):
@@ -85,6 +162,15 @@ class Reward(_Section):
     kind: str = Field("paper", description="name of the reward in rlhab.rewards")
     coverage_weight: float = Field(10.0, ge=0.0)
     dispersion_weight: float = Field(3.0, ge=0.0)
+    no_fly_weight: float = Field(0.0, ge=0.0, description="penalty per unit share of balloons inside a no-fly zone")
+
+    @model_serializer(mode="wrap")
+    def _no_penalty(self, handler):
+        """Without a no-fly penalty the section writes only its 0.1.0 keys (byte-identical profile.yaml)."""
+        data = handler(self)
+        if data.get("no_fly_weight") == 0.0:
+            data.pop("no_fly_weight")
+        return data
 
     @field_validator("kind")
     @classmethod
@@ -185,6 +271,11 @@ class Profile(_Section):
             )
         return self
 
+    @model_validator(mode="after")
+    def _region(self) -> "Profile":
+        self.region.check()
+        return self
+
     # ---- derived sizes (methods, never stored) --------------------------------------------
     def obs_size(self) -> int:
         """6 own + 3 per wind level + 5 per teammate (paper, Table I; the constant goal is dropped)."""
@@ -195,8 +286,8 @@ class Profile(_Section):
         return self.agents * (6 + 3 * self.observation.levels) + 4
 
     def target_separation_km(self) -> float:
-        """d_target = R / sqrt(N), the reward's separation scale."""
-        return self.region.coverage_radius_km / math.sqrt(self.agents)
+        """d_target = R / sqrt(N) (a polygon: sqrt(area / (pi N))), the reward's separation scale."""
+        return build_region(self.region).dispersion_target_km(self.agents)
 
     def episode_duration_s(self) -> float:
         return self.episode.steps * self.episode.dt_s

@@ -1,6 +1,7 @@
 """The team reward, the one place it is computed: pure functions of state arrays [E, A].
 
-`team_terms` measures the team (who is inside the circle, how spread out the ones inside are);
+`team_terms` measures the team (who is inside the region, how spread out the ones inside are,
+who is in a no-fly zone; the region is a `rlhab.regions.Region`, a bare radius meaning the circle);
 a reward turns those terms into one number per episode and step. The environment, the
 trainer's batched env, rollouts and the metrics all go through here, so a change here is a
 change everywhere. Rewards are selected by name with ``reward.kind`` in the profile; a new
@@ -11,15 +12,20 @@ The paper's reward (eqs. 5-8):
     R_team = w_c * N_in / N + w_d * R_disp
     R_disp = min(mean pairwise distance of balloons inside / d_target, 1)   if N_in >= 2, else 0
     d_target = R / sqrt(N)
+
+For a polygon d_target = sqrt(area / (pi N)) (the circle's formula with R^2 = area / pi). With
+``reward.no_fly_weight`` w_f > 0 the reward also subtracts w_f * N_zone / N, N_zone the balloons
+inside a no-fly zone (the term is skipped at its default 0, so rewards stay bit-identical).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+
+from rlhab.regions import Region, as_region
 
 
 def distances_km(x_km: np.ndarray, y_km: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -46,30 +52,35 @@ class TeamTerms:
     x_km: np.ndarray  # [..., A]
     y_km: np.ndarray  # [..., A]
     alt_km: np.ndarray  # [..., A]
-    radius_km: float
-    distance_km: np.ndarray  # [..., A] to the centre
+    radius_km: float  # the region's size (the circle's R)
+    distance_km: np.ndarray  # [..., A] to the region's target (the circle's centre)
     pair_km: np.ndarray  # [..., A, A] between balloons
     inside: np.ndarray  # [..., A] bool, distance <= R
     n_inside: np.ndarray  # [...] N_in
     coverage: np.ndarray  # [...] N_in / N
     mean_separation_km: np.ndarray  # [...] mean distance over pairs inside (0 when < 2 inside)
     dispersion: np.ndarray  # [...] R_disp
+    no_fly: np.ndarray  # [..., A] bool, inside a no-fly zone
+    no_fly_share: np.ndarray  # [...] N_zone / N
 
 
-def team_terms(x_km: np.ndarray, y_km: np.ndarray, alt_km: np.ndarray, radius_km: float, inside: np.ndarray | None = None) -> TeamTerms:
-    """Measure a team at positions [..., A]. `inside` defaults to distance <= R; pass it to
+def team_terms(x_km: np.ndarray, y_km: np.ndarray, alt_km: np.ndarray, region: Region | float, inside: np.ndarray | None = None) -> TeamTerms:
+    """Measure a team at positions [..., A]. `inside` defaults to the region's; pass it to
     score recorded steps with the inside flags they were recorded with."""
+    region = as_region(region)
     n = x_km.shape[-1]
-    d_goal, pair = distances_km(x_km, y_km)
+    d_goal, measured = region.measure(x_km, y_km)
     if inside is None:
-        inside = d_goal <= radius_km
+        inside = measured
+    pair = distances_km(x_km, y_km)[1]
     mean_sep, n_in = mean_pairwise_inside_km(pair, inside)
-    d_target = radius_km / math.sqrt(n)
+    d_target = region.dispersion_target_km(n)
+    no_fly = region.no_fly_inside(x_km, y_km)
     return TeamTerms(
         x_km=x_km,
         y_km=y_km,
         alt_km=alt_km,
-        radius_km=radius_km,
+        radius_km=region.size_km,
         distance_km=d_goal,
         pair_km=pair,
         inside=inside,
@@ -77,12 +88,16 @@ def team_terms(x_km: np.ndarray, y_km: np.ndarray, alt_km: np.ndarray, radius_km
         coverage=n_in / n,
         mean_separation_km=mean_sep,
         dispersion=np.where(n_in >= 2, np.minimum(mean_sep / d_target, 1.0), 0.0),
+        no_fly=no_fly,
+        no_fly_share=no_fly.sum(axis=-1) / n,
     )
 
 
 def paper_reward(team: TeamTerms, settings) -> np.ndarray:
-    """[...] w_c * N_in / N + w_d * R_disp, the weights from the profile's `reward` section."""
-    return settings.coverage_weight * team.coverage + settings.dispersion_weight * team.dispersion
+    """[...] w_c * N_in / N + w_d * R_disp (- w_f * N_zone / N), the weights from the profile's `reward` section."""
+    reward = settings.coverage_weight * team.coverage + settings.dispersion_weight * team.dispersion
+    weight = settings.no_fly_weight
+    return reward - weight * team.no_fly_share if weight else reward
 
 
 # name -> reward(team terms, the profile's reward section) -> [...] one number per team

@@ -19,6 +19,7 @@ import numpy as np
 from rlhab.errors import WindDataError
 from rlhab.geometry.frame import ground_velocity_kmps, xy_to_latlon
 from rlhab.profile import Profile
+from rlhab.regions import build_region
 from rlhab.winds import WindPair
 
 DESCEND, MAINTAIN, ASCEND = 0, 1, 2
@@ -72,7 +73,8 @@ class Simulator:
         self.alt_min_km, self.alt_max_km = profile.episode.altitude_km
         self.lat0 = profile.region.center_lat
         self.lon0 = profile.region.center_lon
-        self.radius_km = profile.region.coverage_radius_km
+        self.region = build_region(profile.region)  # geometry only: circle or polygon, no-fly zones
+        self.radius_km = self.region.size_km
         d = profile.dynamics
         # vertical-rate distributions indexed by action: mean and std in m/s
         self.rate_mean_mps = np.array([d.descend_mps[0], d.maintain_mps[0], d.ascend_mps[0]])
@@ -92,15 +94,14 @@ class Simulator:
         """Fresh episodes `episodes` (indices) of `seed`, in the order given."""
         idx = np.atleast_1d(np.asarray(episodes, dtype=np.int64))
         E, A = len(idx), self.n_agents
-        r = np.empty((E, A))
-        theta = np.empty((E, A))
+        x = np.empty((E, A))
+        y = np.empty((E, A))
         alt = np.empty((E, A))
         start = np.empty(E)
         noise = np.empty((E, self.steps, A), dtype=np.float32)
         for e, i in enumerate(idx):
             rng = episode_rng(seed, int(i))
-            r[e] = self.radius_km * np.sqrt(rng.random(A))  # uniform over the disc's area
-            theta[e] = rng.uniform(0.0, 2.0 * np.pi, A)
+            x[e], y[e] = self.region.sample(rng, A)  # uniform over the region outside no-fly zones
             alt[e] = rng.uniform(self.alt_min_km, self.alt_max_km, A)
             start[e] = self.t_first_s + START_TIME_STEP_S * rng.integers(self.n_start_slots)
             noise[e] = rng.standard_normal((self.steps, A), dtype=np.float32)
@@ -109,8 +110,8 @@ class Simulator:
             episode=idx,
             start_time_s=start,
             step=np.zeros(E, dtype=np.int64),
-            x_km=r * np.sin(theta),
-            y_km=r * np.cos(theta),
+            x_km=x,
+            y_km=y,
             alt_km=alt,
             noise=noise,
             outside_data=np.zeros((E, A), dtype=bool),

@@ -1,7 +1,8 @@
 """What a controller (and the observation code) may see: the forecast-only view of a simulation.
 
-A `ForecastView` holds the mission's constants (frame centre, circle, flight band, step, mean
-vertical rate of each action), the FORECAST wind field and, once placed at a state, where the
+A `ForecastView` holds the mission's constants (frame centre, the coverage region -- circle or
+polygon and its no-fly zones, `rlhab.regions`: geometry that does not depend on the forecast --
+flight band, step, mean vertical rate of each action), the FORECAST wind field and, once placed at a state, where the
 balloons are and when. It holds no reference to the simulator, the truth wind or the episodes'
 pre-drawn vertical-rate noise, so a controller given a view cannot read them: forecast-only is
 a property of what it is handed, not a promise in a comment.
@@ -18,6 +19,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from rlhab.geometry.frame import ground_velocity_kmps, xy_to_latlon
+from rlhab.regions import Region
 from rlhab.sim import SimState, Simulator
 from rlhab.winds import ColumnCache, WindField
 
@@ -34,7 +36,7 @@ class ForecastView:
 
     lat0: float  # region centre, degrees north
     lon0: float  # region centre, degrees east
-    radius_km: float  # the coverage circle
+    radius_km: float  # the coverage circle's radius (a polygon's size, sqrt(area / pi))
     sensor_radius_km: float
     alt_min_km: float  # the flight band
     alt_max_km: float
@@ -43,6 +45,7 @@ class ForecastView:
     n_agents: int
     rate_mean_mps: np.ndarray  # [3] mean vertical rate of each action (descend, maintain, ascend)
     forecast: WindField
+    region: Region  # the coverage region's geometry: inside, no_fly_inside, boundary_distance_km, ...
     # where the balloons are now (None until placed with `at` / `placed`)
     episode: np.ndarray | None = None  # [E] episode index within the seed
     step: np.ndarray | None = None  # [E] steps taken
@@ -66,6 +69,7 @@ class ForecastView:
             n_agents=int(sim.n_agents),
             rate_mean_mps=_frozen(sim.rate_mean_mps),
             forecast=sim.winds.forecast,
+            region=sim.region,
         )
 
     def at(self, state: SimState) -> "ForecastView":

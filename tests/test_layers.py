@@ -18,7 +18,7 @@ MAX_LINES = 450
 
 # lowest first; a module belongs to the entry with the longest prefix of its dotted name
 LAYERS: list[tuple[str, ...]] = [
-    ("rlhab.version", "rlhab.errors", "rlhab.geometry"),
+    ("rlhab.version", "rlhab.errors", "rlhab.geometry", "rlhab.regions"),
     ("rlhab.store", "rlhab.rewards", "rlhab.profile"),
     ("rlhab.winds",),
     ("rlhab.sim", "rlhab.views"),

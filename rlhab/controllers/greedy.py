@@ -1,9 +1,11 @@
 """The paper's baseline controller: Voronoi/Lloyd waypoints and greedy altitude choice on the forecast.
 
-Every `reassign_interval_steps` steps the coverage circle is partitioned among the balloons'
-current positions (outside ones projected onto the circle), relaxed with `lloyd_iterations`
-Lloyd steps, and balloon i is given the centroid of its cell as waypoint (generator i stays
-generator i, so the waypoint is one more Lloyd step: ``lloyd_relaxation(p, R, k + 1)[i]``).
+Every `reassign_interval_steps` steps the coverage region is partitioned among the balloons'
+current positions (outside ones projected onto it), relaxed with `lloyd_iterations` Lloyd
+steps, and balloon i is given the centroid of its cell as waypoint (generator i stays generator
+i, so the waypoint is one more Lloyd step: ``lloyd_relaxation(p, R, k + 1)[i]``). The region is
+the view's (`rlhab.regions`): the circle exactly, or a polygon; no-fly zones are cut out of what
+is partitioned, so a waypoint never lies inside one.
 
 Each step, for each balloon, the FORECAST column at its position and time gives the ground
 heading the wind would carry it on at every observation level. The target level is the one
@@ -19,6 +21,7 @@ import numpy as np
 
 from rlhab.geometry.voronoi import lloyd_relaxation
 from rlhab.observe import Observed
+from rlhab.regions import build_region
 from rlhab.sim import ASCEND, DESCEND, MAINTAIN
 from rlhab.views import ForecastView
 from rlhab.winds import ColumnCache
@@ -35,7 +38,7 @@ class VoronoiController:
         self.interval_steps = cfg.reassign_interval_steps
         self.hysteresis_rad = np.deg2rad(cfg.hysteresis_deg)
         self.tolerance_km = cfg.altitude_tolerance_km
-        self.radius_km = profile.region.coverage_radius_km
+        self.domain = build_region(profile.region).lloyd_domain  # a radius, or the polygon minus no-fly zones
         self._waypoints: np.ndarray | None = None  # [E, A, 2] km
         self._level: np.ndarray | None = None  # [E, A] index of the target observation level
         self._extras: dict[str, np.ndarray] = {}
@@ -48,7 +51,7 @@ class VoronoiController:
 
     def assign_waypoints(self, x_km: np.ndarray, y_km: np.ndarray) -> np.ndarray:
         """[E, A, 2] Voronoi/Lloyd waypoints for positions [E, A]."""
-        return lloyd_relaxation(np.stack([x_km, y_km], axis=-1), self.radius_km, self.iterations + 1)
+        return lloyd_relaxation(np.stack([x_km, y_km], axis=-1), self.domain, self.iterations + 1)
 
     def act(self, view: ForecastView, observed: Observed | None) -> np.ndarray:
         x, y, alt = view.x_km, view.y_km, view.alt_km

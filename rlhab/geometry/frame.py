@@ -21,6 +21,14 @@ def xy_to_latlon(x_km: np.ndarray, y_km: np.ndarray, lat0: float, lon0: float) -
     return lat, lon
 
 
+def latlon_to_xy(lat: np.ndarray, lon: np.ndarray, lat0: float, lon0: float) -> tuple[np.ndarray, np.ndarray]:
+    """The inverse of `xy_to_latlon`: (latitude, longitude) -> frame km (longitudes taken within 180 deg of lon0)."""
+    dlon = (np.asarray(lon, dtype=np.float64) - lon0 + 180.0) % 360.0 - 180.0
+    x = dlon * (KM_PER_DEG * np.cos(np.deg2rad(lat0)))
+    y = (np.asarray(lat, dtype=np.float64) - lat0) * KM_PER_DEG
+    return x, y
+
+
 def ground_velocity_kmps(u_mps: np.ndarray, v_mps: np.ndarray, lat: np.ndarray, lat0: float) -> tuple[np.ndarray, np.ndarray]:
     """Frame velocity (dx/dt, dy/dt) in km/s of a balloon carried by wind (u, v) at latitude `lat`.
 

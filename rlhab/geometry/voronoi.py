@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from rlhab.geometry.polygon_cells import polygon_lloyd
+
 _TWO_PI = 2.0 * np.pi
 
 
@@ -134,15 +136,23 @@ def clipped_cells(points_km: np.ndarray, radius_km: float) -> tuple[np.ndarray, 
     return area, centroid
 
 
-def lloyd_relaxation(points_km: np.ndarray, radius_km: float, iterations: int = 20) -> np.ndarray:
-    """Generators after `iterations` Lloyd steps in the disc of `radius_km` at the origin.
+def lloyd_relaxation(points_km: np.ndarray, region, iterations: int = 20) -> np.ndarray:
+    """Generators after `iterations` Lloyd steps in `region`; (N, 2) or a batch (B, N, 2) in,
+    the same shape out, every point inside; generator i stays generator i.
 
-    Each step moves every generator to the centroid of its Voronoi cell clipped exactly to the
-    circle. Points outside the circle start from their radial projection onto it. Accepts
-    (N, 2) or a batch (B, N, 2) and returns the same shape; generator i stays generator i.
+    `region` is a radius in km (a float: the disc at the origin, cells clipped exactly, arcs
+    included; points outside start from their radial projection onto the circle), or a polygon
+    in km: a shapely Polygon/MultiPolygon (holes allowed) or a (V, 2) array of x, y vertices,
+    partitioned by `rlhab.geometry.polygon_cells` (points outside start from the nearest point
+    inside; a centroid outside a non-convex region is replaced by the nearest interior point).
+    A `rlhab.regions.Region` is taken by its `lloyd_domain`.
     """
     if iterations < 0:
         raise ValueError("iterations must be >= 0")
+    region = getattr(region, "lloyd_domain", region)
+    if not isinstance(region, (int, float, np.integer, np.floating)):
+        return polygon_lloyd(points_km, region, iterations)
+    radius_km = float(region)
     shape = np.shape(points_km)
     p = _prepare(points_km, radius_km)
     batch = p.reshape(-1, shape[-2], 2)

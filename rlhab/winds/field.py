@@ -20,7 +20,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from rlhab.errors import WindDataError
-from rlhab.geometry.frame import KM_PER_DEG
 from rlhab.winds.atmosphere import G0_MPS2
 
 if TYPE_CHECKING:
@@ -155,20 +154,11 @@ class WindField:
                 f"wind file {self.source}: covers {self.span_s / 3600:.1f} h, an episode needs "
                 f"{need_s / 3600:.1f} h (episode.steps x episode.dt_s)"
             )
-        r = profile.region
-        dlat = r.coverage_radius_km / KM_PER_DEG
-        dlon = r.coverage_radius_km / (KM_PER_DEG * np.cos(np.deg2rad(r.center_lat)))
-        clon = (r.center_lon + 180.0) % 360.0 - 180.0
-        if not (
-            self.lat0 <= r.center_lat - dlat
-            and r.center_lat + dlat <= self.lat_max
-            and self.lon0 <= clon - dlon
-            and clon + dlon <= self.lon_max
-        ):
+        south, north, west, east = profile.region.latlon_bounds()
+        if not (self.lat0 <= south and north <= self.lat_max and self.lon0 <= west and east <= self.lon_max):
             raise WindDataError(
                 f"wind file {self.source}: area lat {self.lat0:.2f}..{self.lat_max:.2f}, "
-                f"lon {self.lon0:.2f}..{self.lon_max:.2f} does not hold the coverage circle "
-                f"({r.coverage_radius_km:g} km around {r.center_lat:g}, {r.center_lon:g})"
+                f"lon {self.lon0:.2f}..{self.lon_max:.2f} does not hold {profile.region.describe()}"
             )
 
     # ---- lookups --------------------------------------------------------------------------
