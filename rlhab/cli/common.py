@@ -19,7 +19,6 @@ from rich.console import Console
 from rich.markup import escape
 
 from rlhab.errors import RlhabError
-from rlhab.metrics import METRIC_COLUMNS
 from rlhab.profile import DEFAULT_PROFILE, load_profile, parse_override
 from rlhab.report.animate import animate_episode
 from rlhab.runs import load_run
@@ -135,8 +134,7 @@ def print_summary(summary: dict) -> None:
     table.add_column("metric")
     table.add_column("mean ± std", justify="right")
     table.add_column("median", justify="right")
-    for name in METRIC_COLUMNS:
-        s = summary[name]
+    for name, s in summary.items():  # METRIC_COLUMNS, then no_fly_fraction where the profile has zones
         fmt = "{:,.0f}" if name == "episode_reward" else "{:.3f}" if s["mean"] < 10 else "{:.1f}"
         table.add_row(name, f"{fmt.format(s['mean'])} ± {fmt.format(s['std'])}", fmt.format(s["median"]))
     console.print(table)

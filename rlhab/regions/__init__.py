@@ -15,13 +15,13 @@ edges while the balloons' positions stay in the frame: on the New Mexico profile
 chords would put the 37 N border up to ~4 km off the parallel the balloons are tested against.
 
 What the flat frame does distort is length east-west away from the centre's latitude (north-south
-and every membership test are exact): the frame's east-west km are cos(lat) / cos(lat0) ground
-km, about ±tan(lat0) * (north offset / Earth radius). Measured against pyproj's geodesics
-(WGS84) for a region 1,000 km across at 35 N: ±5.5 % east-west at its north and south edges,
-area within 0.2 %; for New Mexico (`profiles/new_mexico.yaml`, 630 km north-south): ±3.4 %
-east-west at its edges, frame area 0.12 % from the geodesic area (`tests/test_regions.py`
-holds these numbers). Sensor footprints and separations inherit that east-west scale;
-areas and shares (the coverage metrics) are good to a fraction of a percent.
+lengths and every membership test are exact): a frame km east-west is cos(lat0) / cos(lat) ground
+km. Measured against pyproj's WGS84 geodesics: for a region 1,000 km across centred at 35 N,
+frame east-west distances are 5.1 % short at its southern edge and 5.9 % long at its northern,
+and its frame area is 0.11 % off the geodesic area; for New Mexico (`profiles/new_mexico.yaml`,
+630 km north-south) -3.3 % / +3.4 % at the edges and 0.36 % in area (`tests/test_regions.py`
+checks these numbers). Sensor footprints and separations inherit that east-west scale; areas and
+shares (the coverage metrics) are good to a fraction of a percent.
 """
 
 from __future__ import annotations

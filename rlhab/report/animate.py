@@ -5,7 +5,8 @@
 The figure is built once and its artists are updated frame by frame (far cheaper than a new
 figure per frame); the coverage heatmap grows by adding each frame's new steps, so the whole
 animation costs one heatmap. Baseline runs (trajectories with ``waypoint_x_km``/``waypoint_y_km``)
-also show the Voronoi cells of the current waypoints and the waypoints themselves. The GIF is
+also show the Voronoi cells of the current waypoints and the waypoints themselves. The region
+is drawn as its outline (circle or polygon) with its no-fly zones hatched red. The GIF is
 written to a temporary file and renamed.
 """
 
@@ -16,9 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from rlhab.errors import RlhabError
-from rlhab.geometry.voronoi import cell_polygons
 from rlhab.metrics import coverage_heatmap
-from rlhab.report.figures import balloon_colors
+from rlhab.regions import build_region
+from rlhab.report.figures import balloon_colors, draw_region, map_extent
 from rlhab.store import atomic_path
 
 
@@ -66,7 +67,7 @@ def animate_episode(
     a = _episode_arrays(traj_dataset, episode)
     x, y, alt, inside = a["x_km"], a["y_km"], a["altitude_km"], a["inside"].astype(bool)
     T, N = x.shape[0] - 1, x.shape[1]
-    R, sensor = profile.region.coverage_radius_km, profile.region.sensor_radius_km
+    R, sensor = build_region(profile.region), profile.region.sensor_radius_km
     lo_km, hi_km = profile.episode.altitude_km
     t_h = np.arange(T + 1) * profile.episode.dt_s / 3600.0
     waypoints = "waypoint_x_km" in a
@@ -85,17 +86,16 @@ def animate_episode(
         cum = np.zeros_like(heat0, dtype=np.float64)
         img = ax.imshow(np.ma.masked_where(~in_circle, cum), origin="lower", extent=extent, cmap="viridis", vmin=0, vmax=T, interpolation="nearest")
         fig.colorbar(img, ax=ax, shrink=0.7, label="balloon-steps over the cell")
-        phi = np.linspace(0, 2 * np.pi, 361)
-        circle = ax.plot(R * np.cos(phi), R * np.sin(phi), color="k", lw=1.0)[0]
+        outline = draw_region(ax, R)  # the region's outline and no-fly zones, drawn over the heatmap
         cells = PolyCollection([], facecolors="none", edgecolors="w", linewidths=0.8) if waypoints else None
         if cells is not None:
             ax.add_collection(cells)
         trails = [ax.plot([], [], color=c, lw=0.9)[0] for c in colors]
         dots = ax.scatter(x[0], y[0], s=28, c=colors, edgecolors="k", linewidths=0.5, zorder=5)
         stars = ax.scatter(x[0], y[0], s=70, marker="*", c=colors, edgecolors="w", linewidths=0.6, zorder=6) if waypoints else None
-        lim = 1.5 * R
-        ax.set_xlim(-lim, lim)
-        ax.set_ylim(-lim, lim)
+        x0, x1, y0, y1 = map_extent(R, 1.5)
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
         ax.set_aspect("equal")
         ax.set_xlabel("east (km)")
         ax.set_ylabel("north (km)")
@@ -118,7 +118,7 @@ def animate_episode(
         cov_ax.legend(loc="lower right", fontsize=7)
         cov_ax.grid(True, lw=0.3, alpha=0.5)
 
-        animated = [img] + ([cells] if waypoints else []) + [circle, *trails, dots] + ([stars] if waypoints else [])
+        animated = [img] + ([cells] if waypoints else []) + [*outline, *trails, dots] + ([stars] if waypoints else [])
         animated += [*alt_lines, in_line, area_line, title]  # drawn in this order over the static background
         for artist in animated:
             artist.set_animated(True)
@@ -142,7 +142,7 @@ def animate_episode(
                 k = min(t, T - 1)  # no waypoint is assigned after the last step
                 wp = np.stack([a["waypoint_x_km"][k], a["waypoint_y_km"][k]], axis=-1)
                 if np.all(np.isfinite(wp)):
-                    cells.set_verts(cell_polygons(wp, R))
+                    cells.set_verts([ring for parts in R.cell_outlines(wp) for ring in parts])
                     stars.set_offsets(wp)
             in_line.set_data(t_h[: t + 1], inside_share[: t + 1])
             ok = np.isfinite(area_pct[: t + 1])

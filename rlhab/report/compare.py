@@ -22,6 +22,7 @@ import numpy as np
 from rlhab.version import __version__
 from rlhab.errors import RlhabError
 from rlhab.metrics import coverage_heatmap
+from rlhab.regions import build_region
 from rlhab.report import figures as F
 from rlhab.report.html import report_html
 from rlhab.report.labels import METRICS, controller_name
@@ -70,7 +71,7 @@ def pick_episodes(team: Team, reference: str, k: int) -> list[tuple[int, int]]:
 
 def _trajectory_figure(team: Team, reference: str, k: int, grid_km: float) -> F.RenderedFigure:
     p = team.profile
-    R, sensor, T = p.region.coverage_radius_km, p.region.sensor_radius_km, p.episode.steps
+    R, sensor, T = build_region(p.region), p.region.sensor_radius_km, p.episode.steps
     keys = pick_episodes(team, reference, k)
     rows = []
     for controller, run in team.runs.items():
@@ -101,7 +102,7 @@ def _partitions_figure(team: Team, reference: str, k: int) -> F.RenderedFigure:
     if "waypoint_x_km" not in tr:
         raise RlhabError(f"run {team.runs[reference].dir}: trajectories.nc has no waypoints (waypoint_x_km, waypoint_y_km)")
     steps = sorted({int(s) for s in np.round(np.linspace(0, T - 1, SNAPSHOTS))})
-    fig = F.partitions_over_time(tr["x_km"], tr["y_km"], tr["waypoint_x_km"], tr["waypoint_y_km"], p.region.coverage_radius_km, steps, p.episode.dt_s)
+    fig = F.partitions_over_time(tr["x_km"], tr["y_km"], tr["waypoint_x_km"], tr["waypoint_y_km"], build_region(p.region), steps, p.episode.dt_s)
     return F.render(
         fig, f"baseline_partitions_over_time_{team.agents}agents", f"Voronoi partitions and waypoints over time, {team.label}",
         f"One baseline episode (seed {key[0]}, episode {key[1]}): the Voronoi cells of the waypoints in force at each step "
@@ -157,12 +158,13 @@ def build_figures(selection: Selection, shown_episodes: int, grid_km: float, pro
 
     progress("Voronoi partitions")
     base = next((t.profile for t in teams if ref in t.runs), teams[0].profile)
-    R, iters = base.region.coverage_radius_km, base.baseline.lloyd_iterations
+    region, iters = build_region(base.region), base.baseline.lloyd_iterations
+    clipped = f"exactly to the {region.size_km:g} km circle" if region.shape == "circle" and not region.has_no_fly else "to the region (outline black, no-fly zones hatched red, cut out)"
     figs.append(F.render(
-        F.voronoi_partitions(list(VORONOI_TEAM_SIZES), R, iters, seed=0), "voronoi_partitions",
+        F.voronoi_partitions(list(VORONOI_TEAM_SIZES), region, iters, seed=0), "voronoi_partitions",
         "Voronoi partitions after Lloyd's relaxation",
-        f"Random starts (×, seeded) moved by {iters} iterations of Lloyd's relaxation (●) with cells clipped exactly "
-        f"to the {R:g} km circle, for {', '.join(str(n) for n in VORONOI_TEAM_SIZES)} agents.",
+        f"Random starts (×, seeded) moved by {iters} iterations of Lloyd's relaxation (●) with cells clipped {clipped}, "
+        f"for {', '.join(str(n) for n in VORONOI_TEAM_SIZES)} agents.",
     ))
 
     with_ref = [t for t in teams if ref in t.runs and t.runs[ref].kind == "baseline"]

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rlhab.geometry.voronoi import cell_polygons, lloyd_relaxation
+from rlhab.geometry.voronoi import lloyd_relaxation
+from rlhab.regions import CircleRegion, Region, as_region
 from rlhab.report.labels import METRICS, TEAM_MARKERS, controller_color, controller_name
 
 _RC = {
@@ -73,9 +74,21 @@ def _styled(build):
     return wrapper
 
 
-def _circle(ax, radius_km: float, **kw) -> None:
-    phi = np.linspace(0.0, 2.0 * np.pi, 361)
-    ax.plot(radius_km * np.cos(phi), radius_km * np.sin(phi), color=kw.pop("color", "k"), lw=kw.pop("lw", 1.0), **kw)
+def draw_region(ax, region: Region, color="k", lw: float = 1.0) -> list:
+    """The region's outline (a circle, or a polygon's rings) and its no-fly zones, hatched red; the artists."""
+    artists = [ax.plot(ring[:, 0], ring[:, 1], color=color, lw=lw)[0] for ring in region.outlines_km()]
+    for k, ring in enumerate(region.no_fly_outlines_km()):
+        artists += ax.fill(ring[:, 0], ring[:, 1], facecolor="none", edgecolor="tab:red", hatch="////", lw=0.9, label="no-fly zone" if k == 0 else None)
+    return artists
+
+
+def map_extent(region: Region, factor: float) -> tuple[float, float, float, float]:
+    """(x0, x1, y0, y1): a square around the region's bounding box, `factor` times its half-size
+    (a circle: +-factor R)."""
+    minx, miny, maxx, maxy = region.bounds_km
+    half = factor * max(maxx - minx, maxy - miny) / 2.0
+    cx, cy = (minx + maxx) / 2.0, (miny + maxy) / 2.0
+    return cx - half, cx + half, cy - half, cy + half
 
 
 def balloon_colors(n: int) -> list:
@@ -85,9 +98,9 @@ def balloon_colors(n: int) -> list:
     return [cmap(i % cmap.N) for i in range(n)]
 
 
-def _map_axes(ax, lim_km: float) -> None:
-    ax.set_xlim(-lim_km, lim_km)
-    ax.set_ylim(-lim_km, lim_km)
+def _map_axes(ax, extent_km: tuple[float, float, float, float]) -> None:
+    ax.set_xlim(extent_km[0], extent_km[1])
+    ax.set_ylim(extent_km[2], extent_km[3])
     ax.set_aspect("equal")
     ax.set_xlabel("east (km)")
     ax.set_ylabel("north (km)")
@@ -207,7 +220,7 @@ class EpisodeView:
     heat: np.ndarray  # [ny, nx] balloon-steps per cell, capped at T
     grid_x_km: np.ndarray  # [nx] cell centres
     grid_y_km: np.ndarray  # [ny]
-    in_circle: np.ndarray  # [ny, nx]
+    in_circle: np.ndarray  # [ny, nx] cells in the region
 
 
 def _heat_extent(gx: np.ndarray, gy: np.ndarray) -> list[float]:
@@ -216,28 +229,29 @@ def _heat_extent(gx: np.ndarray, gy: np.ndarray) -> list[float]:
     return [gx[0] - dx / 2, gx[-1] + dx / 2, gy[0] - dy / 2, gy[-1] + dy / 2]
 
 
-def draw_episode(ax, view: EpisodeView, radius_km: float, cap: float, lim_km: float):
-    """Heatmap inside the circle, each balloon's track (start o, end ●); returns the image."""
+def draw_episode(ax, view: EpisodeView, region: Region, cap: float, extent_km):
+    """Heatmap inside the region, each balloon's track (start o, end ●); returns the image."""
     heat = np.ma.masked_where(~view.in_circle, view.heat)
     img = ax.imshow(heat, origin="lower", extent=_heat_extent(view.grid_x_km, view.grid_y_km), cmap="viridis", vmin=0, vmax=cap, interpolation="nearest")
-    _circle(ax, radius_km, color="k", lw=1.0)
+    draw_region(ax, region)
     colors = balloon_colors(view.x_km.shape[1])
     for i, c in enumerate(colors):
         ax.plot(view.x_km[:, i], view.y_km[:, i], color=c, lw=0.8)
         ax.plot(view.x_km[0, i], view.y_km[0, i], "o", mfc="none", mec=c, ms=4)
         ax.plot(view.x_km[-1, i], view.y_km[-1, i], "o", color=c, mec="k", mew=0.5, ms=4)
-    _map_axes(ax, lim_km)
+    _map_axes(ax, extent_km)
     ax.set_title(view.title)
     return img
 
 
 @_styled
-def trajectories_heatmaps(rows: list[tuple[str, list[EpisodeView]]], radius_km: float, cap: float):
+def trajectories_heatmaps(rows: list[tuple[str, list[EpisodeView]]], region: Region | float, cap: float):
     """Rows of (controller, views): the same episodes side by side, one row per controller."""
+    region = as_region(region)
     ncol = max(len(v) for _, v in rows)
     fig = new_figure(2.6 * ncol + 0.8, 2.6 * len(rows) + 0.3)
     axes = np.atleast_2d(fig.subplots(len(rows), ncol, squeeze=False))
-    lim = 1.5 * radius_km
+    lim = map_extent(region, 1.5)
     img = None
     for r, (controller, views) in enumerate(rows):
         for c in range(ncol):
@@ -245,7 +259,7 @@ def trajectories_heatmaps(rows: list[tuple[str, list[EpisodeView]]], radius_km: 
             if c >= len(views):
                 ax.set_axis_off()
                 continue
-            img = draw_episode(ax, views[c], radius_km, cap, lim)
+            img = draw_episode(ax, views[c], region, cap, lim)
             if c:
                 ax.set_ylabel("")
             else:
@@ -258,38 +272,43 @@ def trajectories_heatmaps(rows: list[tuple[str, list[EpisodeView]]], radius_km: 
 
 
 # ---- Voronoi partitions -------------------------------------------------------------------------
+def random_region_points(n: int, region: Region, seed: int) -> np.ndarray:
+    """n points uniform over the region (outside its no-fly zones), from a generator of (seed, n) alone."""
+    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(seed), int(n)])))
+    return np.stack(region.sample(rng, n), axis=-1)
+
+
 def random_disc_points(n: int, radius_km: float, seed: int) -> np.ndarray:
     """n points uniform over the disc's area, from a generator of (seed, n) alone."""
-    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(seed), int(n)])))
-    r = radius_km * np.sqrt(rng.random(n))
-    theta = rng.uniform(0.0, 2.0 * np.pi, n)
-    return np.stack([r * np.sin(theta), r * np.cos(theta)], axis=-1)
+    return random_region_points(n, CircleRegion(radius_km), seed)
 
 
-def _draw_cells(ax, generators_km: np.ndarray, radius_km: float, colors) -> None:
-    for poly, c in zip(cell_polygons(generators_km, radius_km), colors):
-        if len(poly) >= 3:
-            ax.fill(poly[:, 0], poly[:, 1], facecolor=c, alpha=0.22, edgecolor="0.25", lw=0.8)
+def _draw_cells(ax, generators_km: np.ndarray, region: Region, colors) -> None:
+    for parts, c in zip(region.cell_outlines(generators_km), colors):
+        for poly in parts:
+            if len(poly) >= 3:
+                ax.fill(poly[:, 0], poly[:, 1], facecolor=c, alpha=0.22, edgecolor="0.25", lw=0.8)
 
 
 @_styled
-def voronoi_partitions(team_sizes: list[int], radius_km: float, iterations: int, seed: int = 0):
-    """Cells of random starts after `iterations` Lloyd steps, clipped to the circle (one panel per size)."""
+def voronoi_partitions(team_sizes: list[int], region: Region | float, iterations: int, seed: int = 0):
+    """Cells of random starts after `iterations` Lloyd steps, clipped to the region (one panel per size)."""
+    region = as_region(region)
     ncol = min(len(team_sizes), 2) if len(team_sizes) == 4 else len(team_sizes)
     nrow = int(np.ceil(len(team_sizes) / ncol))
     fig = new_figure(3.0 * ncol, 3.0 * nrow)
     axes = np.atleast_1d(fig.subplots(nrow, ncol, squeeze=False)).ravel()
     for ax, n in zip(axes, team_sizes):
-        start = random_disc_points(n, radius_km, seed)
-        relaxed = lloyd_relaxation(start, radius_km, iterations)
+        start = random_region_points(n, region, seed)
+        relaxed = lloyd_relaxation(start, region, iterations)
         colors = balloon_colors(n)
-        _draw_cells(ax, relaxed, radius_km, colors)
-        _circle(ax, radius_km, color="k", lw=1.2)
+        _draw_cells(ax, relaxed, region, colors)
+        draw_region(ax, region, lw=1.2)
         for p0, p1 in zip(start, relaxed):
             ax.annotate("", xy=p1, xytext=p0, arrowprops={"arrowstyle": "->", "color": "0.5", "lw": 0.6})
         ax.plot(start[:, 0], start[:, 1], "x", color="0.45", ms=4, label="random start")
         ax.plot(relaxed[:, 0], relaxed[:, 1], "o", color="k", ms=3.5, label=f"after {iterations} Lloyd iterations")
-        _map_axes(ax, 1.08 * radius_km)
+        _map_axes(ax, map_extent(region, 1.08))
         ax.set_title(f"{n} agents")
     for ax in axes[len(team_sizes):]:
         ax.set_axis_off()
@@ -298,17 +317,18 @@ def voronoi_partitions(team_sizes: list[int], radius_km: float, iterations: int,
 
 
 @_styled
-def partitions_over_time(x_km: np.ndarray, y_km: np.ndarray, waypoint_x_km: np.ndarray, waypoint_y_km: np.ndarray, radius_km: float, steps: list[int], dt_s: float):
+def partitions_over_time(x_km: np.ndarray, y_km: np.ndarray, waypoint_x_km: np.ndarray, waypoint_y_km: np.ndarray, region: Region | float, steps: list[int], dt_s: float):
     """One baseline episode at several steps: the Voronoi cells of the current waypoints, trails, waypoints."""
+    region = as_region(region)
     fig = new_figure(2.7 * len(steps), 3.0)
     axes = np.atleast_1d(fig.subplots(1, len(steps), squeeze=False)).ravel()
     colors = balloon_colors(x_km.shape[1])
-    lim = 1.3 * radius_km
+    lim = map_extent(region, 1.3)
     for k, (ax, t) in enumerate(zip(axes, steps)):
         wp = np.stack([waypoint_x_km[t], waypoint_y_km[t]], axis=-1)
         if np.all(np.isfinite(wp)):
-            _draw_cells(ax, wp, radius_km, colors)
-        _circle(ax, radius_km, color="k", lw=1.0)
+            _draw_cells(ax, wp, region, colors)
+        draw_region(ax, region)
         for i, c in enumerate(colors):
             ax.plot(x_km[: t + 1, i], y_km[: t + 1, i], color=c, lw=0.8)
             ax.plot(x_km[t, i], y_km[t, i], "o", color=c, mec="k", mew=0.5, ms=4.5)
