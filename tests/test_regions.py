@@ -292,3 +292,18 @@ def test_a_geojson_multipolygon_with_a_hole(tmp_path):
     assert not region.inside(0.0, 0.0) and region.inside(*latlon_to_xy(33.2, -106.8, 34.0, -106.0))  # the hole; the ring
     x, y = region.sample(np.random.default_rng(0), 2000)
     assert region.inside(x, y).all() and (x > 150).any()  # the island gets its share
+
+
+def test_controllers_see_the_region_and_the_env_renders_it(nm, winds6):
+    from rlhab import parallel_env
+    from rlhab.sim import Simulator
+    from rlhab.views import ForecastView
+
+    sim = Simulator(nm, winds6)
+    view = ForecastView.of(sim)
+    assert view.region is sim.region and view.radius_km == sim.region.size_km
+    env = parallel_env("new_mexico.yaml", render_mode="rgb_array", overrides={"episode.steps": 3}, winds=winds6)
+    obs, _ = env.reset(seed=0)
+    assert len(next(iter(obs.values()))) == nm.obs_size()
+    env.step({a: 1 for a in env.agents})
+    assert env.render().ndim == 3
