@@ -28,11 +28,13 @@ import numpy as np
 from rlhab.regions import Region, as_region
 
 
+def _pairwise_km(x_km: np.ndarray, y_km: np.ndarray) -> np.ndarray:
+    return np.hypot(x_km[..., :, None] - x_km[..., None, :], y_km[..., :, None] - y_km[..., None, :])
+
+
 def distances_km(x_km: np.ndarray, y_km: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(distance to the centre [..., A], pairwise distances [..., A, A])."""
-    d_goal = np.hypot(x_km, y_km)
-    pair = np.hypot(x_km[..., :, None] - x_km[..., None, :], y_km[..., :, None] - y_km[..., None, :])
-    return d_goal, pair
+    return np.hypot(x_km, y_km), _pairwise_km(x_km, y_km)
 
 
 def mean_pairwise_inside_km(pair_km: np.ndarray, inside: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -72,10 +74,11 @@ def team_terms(x_km: np.ndarray, y_km: np.ndarray, alt_km: np.ndarray, region: R
     d_goal, measured = region.measure(x_km, y_km)
     if inside is None:
         inside = measured
-    pair = distances_km(x_km, y_km)[1]
+    pair = _pairwise_km(x_km, y_km)
     mean_sep, n_in = mean_pairwise_inside_km(pair, inside)
     d_target = region.dispersion_target_km(n)
-    no_fly = region.no_fly_inside(x_km, y_km)
+    no_fly = region.no_fly_inside(x_km, y_km)  # all False without zones
+    no_fly_share = no_fly.sum(axis=-1) / n if region.has_no_fly else np.zeros(no_fly.shape[:-1])
     return TeamTerms(
         x_km=x_km,
         y_km=y_km,
@@ -89,7 +92,7 @@ def team_terms(x_km: np.ndarray, y_km: np.ndarray, alt_km: np.ndarray, region: R
         mean_separation_km=mean_sep,
         dispersion=np.where(n_in >= 2, np.minimum(mean_sep / d_target, 1.0), 0.0),
         no_fly=no_fly,
-        no_fly_share=no_fly.sum(axis=-1) / n,
+        no_fly_share=no_fly_share,
     )
 
 
