@@ -1,0 +1,33 @@
+"""The bounds every profile key, CLI number and library argument share: one seed range, step counts, sizes."""
+
+from __future__ import annotations
+
+import numbers
+from typing import Annotated, Any
+
+from pydantic import Field
+
+from rlhab.errors import RlhabError, shown
+
+DEFAULT_PROFILE = "six_agents.yaml"
+SEED_MAX = 2**63 - 1  # one seed range for profiles, the CLI and the library
+Seed = Annotated[int, Field(ge=0, le=SEED_MAX, description="seeds episodes (and a run's networks and draws)")]
+STEPS_MAX = 10**12  # any count of steps or updates: far past any run, small enough for int64
+MAX_PROFILE_BYTES = 1_000_000
+MAX_YAML_NODES = 100_000  # values in a YAML document, each alias counted as what it stands for
+MAX_YAML_DEPTH = 64
+MAX_LAYER_WIDTH = 8192
+MAX_EPISODES = 1_000_000  # episodes of one baseline or evaluate run (0..n-1 of a seed)
+MAX_BATCH = 4096  # episodes simulated at once
+
+
+def check_int(param: str, value: Any, lo: int, hi: int) -> int:
+    """An integer argument in [lo, hi], or RlhabError naming the parameter (as the CLI's flag)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not lo <= value <= hi:
+        raise RlhabError(f"{param} {shown(value)}: must be at least {lo:,} and at most {hi:,} (an integer)", param=param)
+    return int(value)
+
+
+def check_seed(seed: Any, param: str = "seed") -> int:
+    """A seed in the one range every seed has (0 to 2**63 - 1, what numpy's generators take)."""
+    return check_int(param, seed, 0, SEED_MAX)

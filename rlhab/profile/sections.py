@@ -1,0 +1,310 @@
+"""The typed, frozen sections of a mission profile and the whole `Profile`: every key, its unit, default and bounds."""
+
+from __future__ import annotations
+
+from typing import Any, Literal, get_args
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_serializer, model_validator
+
+from rlhab.profile.limits import MAX_LAYER_WIDTH, STEPS_MAX, Seed
+from rlhab.geometry.frame import KM_PER_DEG
+from rlhab.regions import build_region
+from rlhab.regions import parse as region_parse
+from rlhab.rewards import REWARDS
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False, allow_inf_nan=False)  # every float finite
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_bool_numbers(cls, v: Any, info: ValidationInfo) -> Any:
+        """YAML reads yes/no/true as booleans, which pydantic would quietly take as 1 and 0."""
+        ann = cls.model_fields[info.field_name].annotation
+        if ann is not bool and bool not in get_args(ann):
+            items = v if isinstance(v, (list, tuple)) else [v]
+            if any(isinstance(x, bool) for x in items):
+                raise ValueError("true/false (YAML also reads yes/no/on/off so) is not allowed here")
+        return v
+
+
+class Region(_Section):
+    """The coverage region: a circle centred on the team goal, or a polygon (`rlhab.regions`).
+
+    The centre is the frame's origin for both. A polygon comes from `polygon` ([lat, lon]
+    vertices) or `geojson` (a file's Polygon or MultiPolygon, holes allowed); `no_fly` (a list
+    of [lat, lon] polygons, or a GeoJSON path) are zones balloons should keep out of.
+    """
+
+    name: str = Field("sw-us", description="named region (data box for fetch-era5 / synthetic winds)")
+    shape: Literal["circle", "polygon"] = "circle"
+    center_lat: float = Field(35.0, ge=-89.0, le=89.0, description="degrees north")
+    center_lon: float = Field(-106.6, ge=-180.0, le=360.0, description="degrees east")
+    coverage_radius_km: float = Field(150.0, gt=0.0, le=2000.0, description="the circle's radius (shape: circle)")
+    sensor_radius_km: float = Field(50.0, gt=0.0, le=2000.0)
+    polygon: tuple[tuple[float, float], ...] | None = Field(None, description="[lat, lon] vertices (shape: polygon)")
+    geojson: str | None = Field(None, min_length=1, description="GeoJSON Polygon/MultiPolygon file (shape: polygon)")
+    no_fly: tuple[tuple[tuple[float, float], ...], ...] | str | None = Field(None, description="no-fly zones: [lat, lon] polygons or a GeoJSON path")
+
+    @field_validator("polygon")
+    @classmethod
+    def _polygon(cls, v):
+        if v is not None:
+            region_parse.polygon_from_latlon(v)
+        return v
+
+    @field_validator("geojson")
+    @classmethod
+    def _geojson(cls, v):
+        if v is not None:
+            region_parse.read_geojson(v)
+        return v
+
+    @field_validator("no_fly")
+    @classmethod
+    def _no_fly(cls, v):
+        region_parse.no_fly_lonlat(v)
+        return v
+
+    @model_serializer(mode="wrap")
+    def _plain_circle(self, handler):
+        """A circle without zones writes only its 0.1.0 keys, so its profile.yaml stays byte-identical."""
+        data = handler(self)
+        for key in ("polygon", "geojson", "no_fly"):
+            if data.get(key) is None:
+                data.pop(key, None)
+        if data.get("shape") == "circle":
+            data.pop("shape")
+        else:
+            data.pop("coverage_radius_km", None)  # a polygon has no radius
+        return data
+
+    def check(self) -> None:
+        """Cross-key checks (the profile reports them): a polygon's source, its size, free area."""
+        if self.shape == "circle" and (self.polygon is not None or self.geojson is not None):
+            raise ValueError("region.polygon and region.geojson need region.shape: polygon")
+        if self.shape == "polygon":
+            if (self.polygon is None) == (self.geojson is None):
+                raise ValueError("region.shape: polygon needs exactly one of region.polygon ([lat, lon] vertices) or region.geojson (a file)")
+            extent = region_parse.max_extent_km(region_parse.outline_lonlat(self), self.center_lat, self.center_lon)
+            if extent > 2000.0:
+                raise ValueError(f"region.polygon reaches {extent:,.0f} km from the centre (region.center_lat/lon): at most 2,000 km is allowed")
+        try:
+            build_region(self)
+        except ValueError as err:
+            raise ValueError(f"region.no_fly: {err}") from None
+
+    def latlon_bounds(self) -> tuple[float, float, float, float]:
+        """(south, north, west, east) in degrees that the winds must cover (west/east in [-180, 180))."""
+        if self.shape == "circle":
+            clon = (self.center_lon + 180.0) % 360.0 - 180.0
+            dlat = self.coverage_radius_km / KM_PER_DEG
+            dlon = self.coverage_radius_km / (KM_PER_DEG * np.cos(np.deg2rad(self.center_lat)))
+            return self.center_lat - dlat, self.center_lat + dlat, clon - dlon, clon + dlon
+        west, south, east, north = region_parse.outline_lonlat(self).bounds
+        shift = -360.0 if west >= 180.0 else 0.0  # vertices may be given in 0..360 degrees east
+        return south, north, west + shift, east + shift
+
+    def describe(self) -> str:
+        if self.shape == "circle":
+            return f"the coverage circle ({self.coverage_radius_km:g} km around {self.center_lat:g}, {self.center_lon:g})"
+        s, n, w, e = self.latlon_bounds()
+        return f"the coverage polygon (lat {s:.2f}..{n:.2f}, lon {w:.2f}..{e:.2f})"
+
+
+class Episode(_Section):
+    steps: int = Field(2880, ge=1, le=1_000_000, description="steps per episode (truncation)")
+    dt_s: float = Field(60.0, gt=0.0, le=3600.0, description="seconds per step")
+    altitude_km: tuple[float, float] = Field((15.0, 25.0), description="[min, max] flight band")
+
+    @field_validator("altitude_km")
+    @classmethod
+    def _band(cls, v: tuple[float, float]) -> tuple[float, float]:
+        lo, hi = v
+        if not (0.0 <= lo < hi <= 60.0):
+            raise ValueError("must be [min, max] with 0 <= min < max <= 60")
+        return v
+
+
+class WindsSection(_Section):
+    """Where winds come from: a netCDF path, ``store:<name>``, or ``embedded:<name>``."""
+
+    forecast: str = Field("embedded:sw-us-july", min_length=1, description="what agents observe")
+    truth: str = Field("embedded:sw-us-july-truth", min_length=1, description="what moves them")
+    truth_grid_km: float = Field(0.25, gt=0.0, le=2.0, description="altitude spacing the truth is resampled to")
+
+
+class Observation(_Section):
+    levels: int = Field(37, ge=2, le=200, description="wind-column altitudes, evenly spanning the band")
+    wind_speed_scale_mps: float = Field(30.0, gt=0.0, description="speed that normalises to 1 (clipped)")
+
+
+class Reward(_Section):
+    """The team reward: which one (`rlhab.rewards.REWARDS`) and its weights."""
+
+    kind: str = Field("paper", description="name of the reward in rlhab.rewards")
+    coverage_weight: float = Field(10.0, ge=0.0)
+    dispersion_weight: float = Field(3.0, ge=0.0)
+    no_fly_weight: float = Field(0.0, ge=0.0, description="penalty per unit share of balloons inside a no-fly zone")
+
+    @model_serializer(mode="wrap")
+    def _no_penalty(self, handler):
+        """Without a no-fly penalty the section writes only its 0.1.0 keys (byte-identical profile.yaml)."""
+        data = handler(self)
+        if data.get("no_fly_weight") == 0.0:
+            data.pop("no_fly_weight")
+        return data
+
+    @field_validator("kind")
+    @classmethod
+    def _known(cls, v: str) -> str:
+        if v not in REWARDS:
+            raise ValueError(f"unknown reward (allowed: {', '.join(REWARDS)})")
+        return v
+
+
+class Dynamics(_Section):
+    """SHAB-V vertical-rate distributions per action: [mean, std] in m/s (paper, NOTES §1)."""
+
+    descend_mps: tuple[float, float] = (-2.80, 0.30)
+    maintain_mps: tuple[float, float] = (0.00, 1.25)
+    ascend_mps: tuple[float, float] = (1.80, 0.14)
+
+    @field_validator("descend_mps", "maintain_mps", "ascend_mps")
+    @classmethod
+    def _std(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if v[1] < 0 or abs(v[0]) > 50:
+            raise ValueError("must be [mean, std] with |mean| <= 50 m/s and std >= 0")
+        return v
+
+
+class LookaheadSection(_Section):
+    """The receding-horizon planner (`rlhab.controllers.lookahead`); defaults chosen by measurement (CHANGELOG)."""
+
+    horizon_h: float = Field(4.0, gt=0.0, le=48.0, description="hours each plan looks ahead")
+    replan_interval_steps: int = Field(120, ge=1, le=10_000, description="steps between plans")
+    segments: int = Field(3, ge=1, le=4, description="target altitudes a plan holds in turn, each for horizon / segments")
+    altitudes: int = Field(6, ge=2, le=64, description="target altitudes per segment, evenly spaced over the band (plans: altitudes ** segments + 3)")
+    plan_step_s: float = Field(600.0, gt=0.0, le=3600.0, description="time step of the planning model")
+    objective: Literal["waypoint", "team"] = "waypoint"
+
+    @model_validator(mode="after")
+    def _size(self) -> "LookaheadSection":
+        if self.altitudes**self.segments > 4096:
+            raise ValueError(
+                f"altitudes ** segments = {self.altitudes**self.segments} plans per balloon is too many (at most 4096)"
+            )
+        return self
+
+
+class BaselineSection(_Section):
+    """Voronoi/Lloyd waypoints + greedy forecast-only altitude control."""
+
+    controller: Literal["greedy", "lookahead"] = Field("greedy", description="what flies the waypoints: greedy heading or the lookahead planner")
+    lookahead: LookaheadSection = LookaheadSection()
+    lloyd_iterations: int = Field(20, ge=0, le=1000)
+    reassign_interval_steps: int = Field(10, ge=1, le=1_000_000, description="steps between waypoint re-assignments")
+    hysteresis_deg: float = Field(15.0, ge=0.0, le=180.0, description="a new target altitude must head this much better")
+    altitude_tolerance_km: float = Field(0.15, ge=0.0, le=60.0, description="maintain when this close to the target altitude")
+
+
+class QMIXSection(_Section):
+    """The learner's settings: the one place of their defaults and bounds. A profile's `qmix:`
+    section is this; `rlhab.marl.QMIXConfig` is this plus a run's seed and device.
+
+    The defaults are settings that learn within a practical CPU budget; the paper's values are
+    noted where they differ (4 x 256 agent layers, lr 1e-6, raw rewards, epsilon decay over 2 M
+    steps). decision_interval_steps defaults to 1, every step a decision, as on any PettingZoo
+    env; the bundled profiles hold actions 10 steps.
+    """
+
+    mixer: Literal["qmix", "vdn", "none"] = "qmix"
+    total_steps: int = Field(2_000_000, ge=1, le=STEPS_MAX, description="environment steps (one step of one episode)")
+    lr: float = Field(5e-4, gt=0.0, le=1.0, description="paper: 1e-6")
+    batch_size: int = Field(128, ge=1, le=65_536, description="transitions per gradient update")
+    buffer_size: int = Field(1_000_000, ge=1, le=10_000_000, description="transitions the replay holds (allocated up front)")
+    gamma: float = Field(0.99, ge=0.0, le=1.0, description="discount per decision")
+    decision_interval_steps: int = Field(1, ge=1, le=1000, description="steps an action is held (the bundled profiles: 10, like the baseline's reassign interval)")
+    epsilon_start: float = Field(1.0, ge=0.0, le=1.0)
+    epsilon_end: float = Field(0.05, ge=0.0, le=1.0)
+    epsilon_decay_steps: int = Field(500_000, ge=1, le=STEPS_MAX, description="paper: 2 M")
+    target_update_interval: int = Field(200, ge=1, le=STEPS_MAX, description="updates between hard target copies")
+    tau: float = Field(0.0, ge=0.0, le=1.0, description="soft target update rate per update; 0 = hard copies")
+    hidden_sizes: tuple[int, ...] = Field((128, 128), min_length=1, max_length=16, description="paper: [256, 256, 256, 256]")
+    mixer_embed_dim: int = Field(64, ge=1, le=MAX_LAYER_WIDTH)
+    num_envs: int = Field(64, ge=1, le=65_536, description="episodes simulated in parallel")
+    updates_per_env_step: float = Field(0.025, gt=0.0, le=64.0, description="gradient updates per environment step (one step of one episode), whatever num_envs is")
+    grad_clip: float = Field(10.0, gt=0.0)
+    learning_starts: int = Field(10_000, ge=0, le=STEPS_MAX)
+    reward_scale: float = Field(0.01, gt=0.0, description="rewards are multiplied by this in the TD target (paper: 1)")
+    eval_interval_steps: int = Field(100_000, ge=1, le=STEPS_MAX)
+    eval_episodes: int = Field(16, ge=1, le=65_536)
+    checkpoint_interval_steps: int = Field(100_000, ge=1, le=STEPS_MAX)
+    log_interval_steps: int = Field(10_000, ge=1, le=STEPS_MAX, description="environment steps between metrics.csv rows")
+
+    @field_validator("hidden_sizes")
+    @classmethod
+    def _hidden(cls, v: tuple[int, ...]) -> tuple[int, ...]:
+        if any(h < 1 for h in v):
+            raise ValueError("must be a list of positive layer widths")
+        if any(h > MAX_LAYER_WIDTH for h in v):
+            raise ValueError(f"layer widths are at most {MAX_LAYER_WIDTH:,}")
+        return v
+
+
+class Profile(_Section):
+    """A whole mission: team, region, episode, winds, observation, reward, controllers."""
+
+    agents: int = Field(6, ge=1, le=64)
+    seed: Seed = 0
+    region: Region = Region()
+    episode: Episode = Episode()
+    winds: WindsSection = WindsSection()
+    observation: Observation = Observation()
+    reward: Reward = Reward()
+    dynamics: Dynamics = Dynamics()
+    baseline: BaselineSection = BaselineSection()
+    qmix: QMIXSection = QMIXSection()
+    name: str = Field("custom", description="where the profile came from (filled in by the loader)")
+
+    @model_validator(mode="after")
+    def _sensor(self) -> "Profile":
+        r = self.region
+        if r.sensor_radius_km > 2 * r.coverage_radius_km:
+            raise ValueError(
+                f"region.sensor_radius_km = {r.sensor_radius_km:g} is not allowed: must be at most twice "
+                f"region.coverage_radius_km ({2 * r.coverage_radius_km:g} km)"
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _region(self) -> "Profile":
+        self.region.check()
+        return self
+
+    # ---- derived sizes (methods, never stored) --------------------------------------------
+    def obs_size(self) -> int:
+        """6 own + 3 per wind level + 5 per teammate (paper, Table I; the constant goal is dropped)."""
+        return 6 + 3 * self.observation.levels + 5 * (self.agents - 1)
+
+    def state_size(self) -> int:
+        """N * (6 + 3 * levels) + goal (2) + coverage ratio + separation score."""
+        return self.agents * (6 + 3 * self.observation.levels) + 4
+
+    def target_separation_km(self) -> float:
+        """d_target = R / sqrt(N) (a polygon: sqrt(area / (pi N))), the reward's separation scale."""
+        return build_region(self.region).dispersion_target_km(self.agents)
+
+    def episode_duration_s(self) -> float:
+        return self.episode.steps * self.episode.dt_s
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.model_dump(mode="json")
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+
+# ---------------------------------------------------------------------------------------------
