@@ -14,8 +14,8 @@ gets a small netCDF file in the new CDS layout (valid_time, pressure_level, lati
 longitude, number, expver) for exactly the request's area, days, hours, levels and variables,
 with winds given by formulas a test can check by hand (`expected_uv`).
 
-Faults a test can ask for: `max_fields` (bigger requests get the CDS's 403 "cost limits
-exceeded"), `fail_next(kind, status, times)` (5xx replies on an endpoint), `truncate_next`
+Faults a test can ask for: `max_fields` (the per-request field limit: bigger requests get the
+CDS's 403 "cost limits exceeded" and are counted in `refused`; change it at any time), `fail_next(kind, status, times)` (5xx replies on an endpoint), `truncate_next`
 (deliveries whose file is cut short, sizes consistent), `drop_next` (the connection closes
 half-way through the body; Content-Length says the whole), `zip_deliveries` (a zip of two
 netCDF files, as the CDS sometimes sends even when unarchived was asked).
@@ -121,6 +121,7 @@ class CdsStub(LoopbackServer):
         self._fail: dict[str, list[int | None]] = {}
         self.jobs: dict[str, dict] = {}
         self.executions: list[dict] = []  # every accepted request body, in order
+        self.refused: list[int] = []  # the fields of every request refused for the cost limit, in order
         self.hits: list[tuple[str, str, str]] = []  # (method, path, Range header)
         self._lock = threading.Lock()
 
@@ -268,6 +269,8 @@ class _Handler(BaseHTTPRequestHandler):
             return None
         request = body.get("inputs", {})
         if stub.max_fields is not None and request_fields(request) > stub.max_fields:
+            with stub._lock:
+                stub.refused.append(request_fields(request))
             return self._json(403, {"type": "cost limits exceeded", "title": "cost limits exceeded", "detail": "Your request is too large, please reduce your selection.", "status": 403})
         jid = stub.new_job(request)
         self._json(201, self._job_json(jid, "accepted"))

@@ -293,14 +293,13 @@ def test_an_old_style_key_is_refused(cds, monkeypatch):
     assert "old 'UID:KEY' pair" in line and "abcdef" not in line
 
 
-def test_a_request_refused_for_its_size_is_one_line_saying_how_to_split(cds, tmp_path):
-    cds.max_fields = 3000  # the whole month is one request of 3,472 fields
+def test_a_request_refused_even_at_one_day_of_one_variable_is_one_line_saying_what_to_ask(cds, tmp_path):
+    cds.max_fields = 20  # one day of one variable is 7 levels x 4 hours = 28 fields
     line = one_error_line(cli())
-    assert "refused" in line and "cost limits exceeded" in line and "--max-fields 3000" in line
+    assert "refused" in line and "cost limits exceeded" in line and "one day of one variable (28 fields)" in line
+    assert "--hours" in line and "--levels" in line
     assert not Store(tmp_path / "rlhab").has_dataset("era5-sw-us-2023-07")
-    result = cli("--max-fields", "2000")
-    assert result.exit_code == 0, result.output
-    assert all(len(r["day"]) * 4 * 7 * 4 <= 3000 for r in cds.executions)
+    assert cds.executions == [] and min(cds.refused) == 28
 
 
 def test_a_truncated_delivery_is_fetched_again(cds, tmp_path):

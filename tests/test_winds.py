@@ -372,7 +372,7 @@ def test_variables_without_a_pressure_level_axis_are_refused_naming_the_file(tmp
 
 # ---- the package's layers ------------------------------------------------------------------------
 LAYERS = [
-    "atmosphere", "field", "layout", "areas",
+    "inputs", "atmosphere", "field", "layout", "areas",
     "build", "build.perturb", "build.embedded", "build.igra2", "build.gridding", "build.sondes",
     "era5.errors", "era5.request", "era5.credentials", "era5.merge", "era5.client", "era5.fetch", "era5",
     "sources", "",

@@ -26,7 +26,11 @@ def register(app: typer.Typer) -> None:
         levels: str = typer.Option(",".join(map(str, DEFAULT_LEVELS_HPA)), "--levels", help="pressure levels, hPa"),
         hours: str = typer.Option("0-23", "--hours", help="UTC hours: 0-23, 0,12 or 0-23/3"),
         variables: str = typer.Option(",".join(VARIABLES), "--variables", help="of u,v,z,t (u, v and z are required)"),
-        max_fields: int = typer.Option(DEFAULT_MAX_FIELDS, "--max-fields", help="fields (variables x levels x days x hours) per CDS request"),
+        max_fields: Optional[int] = typer.Option(
+            None, "--max-fields",
+            help=f"fields (variables x levels x days x hours) per CDS request, the first guess: a refused part is halved "
+            f"(default: what worked last time for the dataset, else {DEFAULT_MAX_FIELDS})",
+        ),
         band_km: Optional[str] = typer.Option(None, "--band-km", help="flight band min,max km the levels must bracket (default: the profiles')"),
         name: Optional[str] = typer.Option(None, "--name", help="dataset name (default era5-<region>-<year>-<month>)"),
         out: Optional[Path] = typer.Option(None, "--out", help="write the netCDF file here instead of the store"),

@@ -98,8 +98,8 @@ def _done(results) -> None:
             table.add_row("layer-times no station knew, filled in time", str(r.stats["layer_times_filled_in_time"]))
             table.add_row("layers no sounding reached, filled in height", str(r.stats["layers_filled_in_height"]))
             table.add_row("stations used", ", ".join(r.counts["stations_used"]))
-            if r.counts["files_unreadable"]:
-                table.add_row("unreadable files", ", ".join(r.counts["files_unreadable"]))
+            unreadable = r.counts["files_unreadable"]
+            table.add_row("skipped: unreadable files", f"{len(unreadable)}" + (f" ({', '.join(unreadable)})" if unreadable else ""))
             console.print(table)
         where = f"store:{r.name}" if r.in_store else str(r.path)
         console.print(f"[bold]{r.name}[/]: {r.times} times x {r.layers} layers -> {r.path}", highlight=False, soft_wrap=True)

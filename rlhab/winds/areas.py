@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from rlhab.errors import RlhabError
+from rlhab.winds.inputs import echo
 
 USER_REGIONS_FILE = "regions.json"
 
@@ -63,13 +64,18 @@ def check_area(area, what: str) -> tuple[float, float, float, float]:
     try:
         n, w, s, e = (float(x) for x in area)
     except (TypeError, ValueError):
-        raise RegionError(f"{what}: area {area!r} is not allowed: expected four numbers N,W,S,E (degrees)") from None
+        raise RegionError(f"{what}: area {echo(area)} is not allowed: expected four numbers N,W,S,E (degrees)") from None
+    if not (-180.0 <= w <= 360.0 and -180.0 <= e <= 360.0):  # past 360 is a typo, never wrapped into a huge box
+        raise RegionError(f"{what}: area {echo(area)} is not allowed: longitudes W and E must lie in [-180, 360]")
     w = (w + 180.0) % 360.0 - 180.0
     e = (e + 180.0) % 360.0 - 180.0 if e != 180.0 else 180.0
     if not (-90.0 <= s < n <= 90.0):
-        raise RegionError(f"{what}: area {area!r} is not allowed: need -90 <= S < N <= 90")
+        raise RegionError(f"{what}: area {echo(area)} is not allowed: need -90 <= S < N <= 90")
     if not w < e:
-        raise RegionError(f"{what}: area {area!r} is not allowed: need W < E in [-180, 180] (boxes across the date line are not supported)")
+        raise RegionError(
+            f"{what}: area {echo(area)} is not allowed: need W < E once both are read in [-180, 180] "
+            f"(here W {w:g}, E {e:g}; boxes across the date line are not supported)"
+        )
     return n, w, s, e
 
 

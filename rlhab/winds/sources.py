@@ -15,11 +15,12 @@ import numpy as np
 
 from rlhab.errors import StoreError, WindDataError
 from rlhab.profile import Profile
-from rlhab.store import Store
+from rlhab.store import Store, sha256_file
 from rlhab.winds.build import TruthResult
 from rlhab.winds.build.embedded import ensure_embedded
 from rlhab.winds.build.perturb import PerturbationSpec, perturbed_truth
 from rlhab.winds.field import WindField
+from rlhab.winds.inputs import echo
 from rlhab.winds.layout import field_from_dataset
 
 if TYPE_CHECKING:
@@ -33,10 +34,35 @@ def resolve_wind_path(spec: str, store: Store) -> Path:
     if spec.startswith("store:"):
         name = spec.removeprefix("store:")
         if not store.has_dataset(name):
-            known = ", ".join(d["name"] for d in store.list_datasets()) or "none yet"
-            raise StoreError(f"wind source {spec}: no dataset {name!r} in the store {store.datasets_dir} (have: {known})")
-        return store.dataset_path(name)
+            known = ", ".join(str(d.get("name")) for d in store.list_datasets() if isinstance(d, dict)) or "none yet"
+            raise StoreError(f"wind source {spec}: no dataset {name!r} in the store {store.datasets_dir} (have: {echo(known)})")
+        return verified_dataset(store, name, spec)
     return Path(spec).expanduser()
+
+
+def verified_dataset(store: Store, name: str, spec: str) -> Path:
+    """The data file of store dataset `name` once its sha256 agrees with its manifest, else StoreError.
+
+    Hashing costs ~25 ms for the 33 MB embedded file (about 1.5 GB/s), small beside reading and
+    resampling it, so every load checks: a swapped or damaged file is refused, never used.
+    """
+    data, man_path = store.dataset_path(name), store.manifest_path(name)
+    try:
+        manifest = store.read_manifest(name)
+        got = sha256_file(data)
+    except OSError as err:
+        raise StoreError(f"wind source {spec}: {data} or its manifest cannot be read ({err.strerror})") from None
+    except StoreError:
+        raise StoreError(f"wind source {spec}: manifest {man_path} is corrupt or not written by rlhab (not JSON); build or fetch the dataset again") from None
+    want = manifest.get("sha256") if isinstance(manifest, dict) else None
+    if not isinstance(want, str):
+        raise StoreError(f"wind source {spec}: manifest {man_path} is corrupt or not written by rlhab (no sha256); build or fetch the dataset again")
+    if got != want:
+        raise StoreError(
+            f"wind source {spec}: {data} does not match the sha256 in its manifest (replaced or damaged since it was "
+            "written); build or fetch the dataset again"
+        )
+    return data
 
 
 def open_wind_dataset(path: Path, source: str) -> "xr.Dataset":

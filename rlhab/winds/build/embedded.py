@@ -141,13 +141,17 @@ def _write(ds, store: Store, name: str, recipe_role: str) -> Path:
 
 
 def ensure_embedded(which: str, store: Store) -> Path:
-    """Path of an embedded dataset in the store, generating both halves on first use."""
+    """Path of an embedded dataset in the store, generating both halves on first use.
+
+    Each use checks the files' sha256 against their manifests (~25 ms each): a damaged or
+    replaced half, or a corrupt manifest, is rebuilt from the recipe, never used.
+    """
     if which not in EMBEDDED:
         raise StoreError(f"wind source embedded:{which}: unknown embedded dataset (have: {', '.join('embedded:' + e for e in EMBEDDED)})")
     names = {w: f"embedded-{w}" for w in EMBEDDED}
 
-    def current(name: str) -> bool:
-        if not store.has_dataset(name):
+    def current(name: str) -> bool:  # whole (sha256 as its manifest says) and of this recipe; else rebuilt
+        if not store.has_dataset(name, verify=True):
             return False
         try:
             return store.read_manifest(name).get("recipe", {}).get("recipe_version") == RECIPE_VERSION

@@ -12,7 +12,8 @@ NOTES §3). What is used, in 1-based columns:
 
 Heights are the geopotential heights (GPH); a wind level that reports pressure but no height
 gets one interpolated in ln(p) from the sounding's levels that have both. Malformed lines,
-missing values and unusable soundings are skipped and counted (`SondeCounts`), never fatal.
+missing values, unusable soundings and unreadable files (a damaged zip) are skipped and counted
+(`SondeCounts`), never fatal.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import itertools
 import os
 import time
 import zipfile
+import zlib
 from dataclasses import asdict, dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -32,6 +34,7 @@ from typing import Callable, Iterable, Iterator, TextIO
 import numpy as np
 
 from rlhab.errors import WindDataError
+from rlhab.winds.inputs import check_url
 
 IGRA2_POR_URL = "https://www.ncei.noaa.gov/pub/data/igra/data/data-por"  # full period of record
 MISSING = (-9999, -8888)  # missing, removed by quality control
@@ -126,6 +129,11 @@ class SondeCounts:
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+    def add(self, other: "SondeCounts") -> None:
+        """Add another's counts (and lists) to these."""
+        for key, value in asdict(other).items():
+            setattr(self, key, getattr(self, key) + value)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -303,12 +311,15 @@ def read_soundings(
         if sid not in wanted:
             counts.files_other_stations += 1
             continue
+        mine = SondeCounts()  # a file that breaks half-way counts nothing but itself
         try:
             with _open_text(path, member) as fh:
-                found = list(parse_station_text(fh, years, month, counts))
-        except (OSError, zipfile.BadZipFile, EOFError) as err:
-            counts.files_unreadable.append(f"{path.name} ({type(err).__name__})")
+                found = list(parse_station_text(fh, years, month, mine))
+        except (OSError, zipfile.BadZipFile, EOFError, zlib.error) as err:  # zlib: a damaged deflate stream
+            why = "damaged compressed data" if isinstance(err, zlib.error) else type(err).__name__
+            counts.files_unreadable.append(f"{path.name} ({why})")
             continue
+        counts.add(mine)
         counts.files_read += 1
         for s in found:
             key = (sid, s.time)
@@ -333,7 +344,7 @@ def _valid_zip(path: Path) -> bool:
     try:
         with zipfile.ZipFile(path) as zf:
             return any(m.endswith("-data.txt") for m in zf.namelist()) and zf.testzip() is None
-    except (zipfile.BadZipFile, OSError, EOFError):
+    except (zipfile.BadZipFile, OSError, EOFError, zlib.error):
         return False
 
 
@@ -356,6 +367,7 @@ def download_station_files(
     """
     import requests
 
+    check_url(base_url, "igra2_url", SondeDataError)
     dest = Path(dest).expanduser()
     dest.mkdir(parents=True, exist_ok=True)
     say = log or (lambda msg: None)

@@ -24,7 +24,7 @@ from rlhab.geometry.frame import KM_PER_DEG
 from rlhab.store import Store, validate_name
 from rlhab.winds.atmosphere import altitude_km
 from rlhab.winds.build import TruthResult
-from rlhab.winds.layout import canonicalize, default_band_km, to_cds, write_dataset
+from rlhab.winds.layout import canonicalize, default_band_km, field_from_dataset, to_cds, write_dataset
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -131,7 +131,12 @@ def perturbed_truth(
     out: Path | str | None = None,
     band_km: tuple[float, float] | None = None,
 ) -> TruthResult:
-    """Write truth = `ds` (loaded from `source`) + correlated perturbations, in the ERA5 layout."""
+    """Write truth = `ds` (loaded from `source`) + correlated perturbations, in the ERA5 layout.
+
+    The input is checked as a wind field first, so a damaged one is named, not the output.
+    """
+    band = band_km or default_band_km()
+    field_from_dataset(ds, np.array(band, dtype=np.float64), source)
     canon = perturb_dataset(ds, spec.check())
     base = source.split(":", 1)[1] if source.startswith(("store:", "embedded:")) else Path(source).stem
     ds_name = validate_name(name or f"{base}-perturbed")
@@ -147,5 +152,5 @@ def perturbed_truth(
     if source.startswith("store:") and store.has_dataset(source[6:]):
         manifest["truth_of_sha256"] = store.read_manifest(source[6:]).get("sha256")
     out_path = Path(out).expanduser() if out else None
-    written = write_dataset(out_ds, store, ds_name, manifest, band_km=band_km or default_band_km(), out=out_path)
+    written = write_dataset(out_ds, store, ds_name, manifest, band_km=band, out=out_path)
     return TruthResult(ds_name, written, out is None, out_ds.sizes["valid_time"], out_ds.sizes["pressure_level"], {}, {})

@@ -115,7 +115,7 @@ def cached_part(cache: Path, part: Era5Part) -> Path | None:
     return path
 
 
-def _http_error(err, part_label: str, max_fields: int, retries: int, redact: Redactor) -> CdsError:
+def _http_error(err, part_label: str, retries: int, redact: Redactor) -> CdsError:
     resp = getattr(err, "response", None)
     status = getattr(resp, "status_code", None)
     says = ""
@@ -134,10 +134,7 @@ def _http_error(err, part_label: str, max_fields: int, retries: int, redact: Red
             f"{rc_path()} or CDSAPI_KEY: it must be the personal access token from your CDS profile page"
         )
     if status in (400, 403, 413) and ("cost" in low or "too large" in low):
-        return CdsRefusedError(
-            f"the Climate Data Store refused {part_label} as too large (HTTP {status}: {says}); split it finer, "
-            f"e.g. `max_fields` {max(1, max_fields // 2)} (now {max_fields})"
-        )
+        return CdsRefusedError(f"the Climate Data Store refused {part_label} as too large (HTTP {status}: {says})")
     if status == 403 and "licen" in low:
         return CdsError(
             f"the Climate Data Store wants the dataset licence accepted (HTTP 403: {says}); accept the terms of use "
@@ -175,7 +172,7 @@ def _job(client, part: Era5Part, job_file: Path, label: str, log: Callable[[str]
 
 
 def fetch_part(
-    client, part: Era5Part, cache: Path, *, attempts: int, max_fields: int, retries: int, redact: Redactor, log: Callable[[str], None], label: str
+    client, part: Era5Part, cache: Path, *, attempts: int, retries: int, redact: Redactor, log: Callable[[str], None], label: str
 ) -> tuple[Path, bool]:
     """(cached file, whether it was downloaded now) for one part; reuses a valid cached copy."""
     import requests
@@ -206,7 +203,7 @@ def fetch_part(
             problem = redact(str(err).splitlines()[0] if str(err) else type(err).__name__)
             log(f"{label}: bad delivery ({problem}); attempt {attempt}/{attempts}")
         except requests.HTTPError as err:
-            raise _http_error(err, label, max_fields, retries, redact) from None
+            raise _http_error(err, label, retries, redact) from None
         except ProcessingFailedError as err:
             job_file.unlink(missing_ok=True)
             raise CdsError(f"the Climate Data Store job for {label} failed: {redact(' '.join(str(err).split()))}") from None

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import functools
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -12,7 +13,8 @@ from rlhab.winds.atmosphere import G0_MPS2
 from rlhab.winds.era5.client import era5_cache_dir, fetch_part, make_client
 from rlhab.winds.era5.credentials import Redactor, cds_credentials
 from rlhab.winds.era5.merge import describe_merged, merge_parts
-from rlhab.winds.era5.request import Era5Plan
+from rlhab.winds.era5.errors import CdsError, CdsRefusedError
+from rlhab.winds.era5.request import Era5Output, Era5Plan, halve, split_part
 from rlhab.winds.layout import write_dataset
 
 
@@ -41,8 +43,9 @@ def fetch_era5(
     """Download, check, cache, merge and register every year of `plan`.
 
     The parts of a year are merged into one dataset in the CDS layout and written by
-    `layout.write_dataset` with a manifest of the requests; several years give one dataset
-    each (a time axis with an 11-month gap would be interpolated across).
+    `layout.write_dataset` with a manifest of the requests and the fields per request that
+    worked (`max_fields`); several years give one dataset each (a time axis with an 11-month
+    gap would be interpolated across). Every message, logged or raised, passes the `Redactor`.
     """
     if retries < 0:
         raise RlhabError(f"retries {retries}: must not be negative")
@@ -51,33 +54,52 @@ def fetch_era5(
     if attempts < 1:
         raise RlhabError(f"attempts {attempts}: must be at least 1")
     store = store or Store.default()
-    say = log or (lambda msg: None)
     url, key = cds_credentials()
-    redact = Redactor(key)
-    client = make_client(url, key, progress=progress, retries=retries, retry_wait_s=retry_wait_s, log=say)
-    cache = era5_cache_dir(store)
-    cache.mkdir(parents=True, exist_ok=True)
-    n_total = len(plan.parts)
-    results, k = [], 0
-    for output in plan.outputs:
-        files, downloaded = [], 0
-        for part in output.parts:
-            k += 1
-            label = f"part {k}/{n_total} ({part.label()})"
-            path, fresh = fetch_part(
-                client, part, cache, attempts=attempts, max_fields=plan.max_fields, retries=retries, redact=redact, log=say, label=label
-            )
-            say(f"{label}: {'downloaded' if fresh else 'already here'}, {path.stat().st_size / 1e6:.1f} MB")
-            files.append(path)
-            downloaded += fresh
-        merged = merge_parts(files)
-        manifest = describe_merged(merged, plan, output, files, url)
-        path = write_dataset(merged, store, output.name, manifest, band_km=plan.band_km, out=output.out)
-        z_km = merged["z"].values / G0_MPS2 / 1000.0
-        results.append(
-            Era5Result(
-                output.year, output.name, path, output.out is None, downloaded, len(output.parts) - downloaded,
-                merged.sizes["valid_time"], (float(z_km.min()), float(z_km.max())),
-            )
-        )
-    return results
+    redact = Redactor(key, url)
+    say = (lambda msg: log(redact(msg))) if log else (lambda msg: None)
+    try:
+        client = make_client(url, key, progress=progress, retries=retries, retry_wait_s=retry_wait_s, log=say)
+        cache = era5_cache_dir(store)
+        cache.mkdir(parents=True, exist_ok=True)
+        fetch = functools.partial(fetch_part, client, cache=cache, attempts=attempts, retries=retries, redact=redact, log=say)
+        return [_fetch_output(output, plan, fetch, store, redact(url), say) for output in plan.outputs]
+    except CdsError as err:  # the one place every fetch error passes: no key or user:password@ gets out
+        raise type(err)(redact(str(err))) from None
+
+
+def _fetch_output(output: Era5Output, plan: Era5Plan, fetch, store: Store, url: str, say: Callable[[str], None]) -> Era5Result:
+    """One year: its parts (halving any the CDS refuses as too large), merged and written."""
+    limit, refused_at = output.max_fields, None
+    queue, files, parts, downloaded = list(output.parts), [], [], 0
+    while queue:
+        part = queue.pop(0)
+        label = f"part {len(parts) + 1}/{len(parts) + 1 + len(queue)} ({part.label()})"
+        try:
+            path, fresh = fetch(part, label=label)
+        except CdsRefusedError as err:
+            halves = halve(part)
+            if halves is None:
+                raise CdsRefusedError(
+                    f"{err}, even as one day of one variable ({part.fields} fields); ask for fewer `hours` or `levels_hpa`"
+                ) from None
+            refused_at = min(part.fields, refused_at or part.fields)
+            limit = min(limit, max(h.fields for h in halves))
+            # what is still queued is split to the new limit too, so it is not refused in turn
+            queue = [*halves, *(q for p in queue for q in split_part(p, limit))]
+            say(f"{label}: refused as too large at {part.fields} fields; asking in parts of at most {limit} fields")
+            continue
+        say(f"{label}: {'downloaded' if fresh else 'already here'}, {path.stat().st_size / 1e6:.1f} MB")
+        files.append(path)
+        parts.append(part)
+        downloaded += fresh
+    if refused_at is not None:
+        say(f"{output.name}: the CDS took requests of {limit} fields, refused {refused_at}; the next fetch of it starts from {limit}")
+    merged = merge_parts(files)
+    used = replace(output, parts=tuple(parts), max_fields=limit)
+    manifest = {**describe_merged(merged, plan, used, files, url), "max_fields": limit, "refused_fields": refused_at}
+    path = write_dataset(merged, store, output.name, manifest, band_km=plan.band_km, out=output.out)
+    z_km = merged["z"].values / G0_MPS2 / 1000.0
+    return Era5Result(
+        output.year, output.name, path, output.out is None, downloaded, len(parts) - downloaded,
+        merged.sizes["valid_time"], (float(z_km.min()), float(z_km.max())),
+    )

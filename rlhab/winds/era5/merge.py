@@ -76,8 +76,12 @@ def merge_parts(files: Iterable[Path]) -> "xr.Dataset":
 
     dsets = [tidy(open_nc(f)) for f in files]
     expver = sorted({e for d in dsets for e in d.attrs.get("expver", "").split(",") if e})
-    try:
-        merged = xr.combine_by_coords(dsets, combine_attrs="drop_conflicts", join="exact")
+    names = list(dict.fromkeys(v for d in dsets for v in d.data_vars))
+    try:  # variable by variable: a halved part may have split some days by variable and not others
+        merged = xr.merge(
+            [xr.combine_by_coords([d[[v]] for d in dsets if v in d.data_vars], combine_attrs="drop_conflicts", join="exact") for v in names],
+            join="exact", combine_attrs="drop_conflicts",
+        )
     except ValueError as err:
         raise CdsError(f"the downloaded parts do not line up into one dataset ({' '.join(str(err).split())[:200]})") from None
     merged = merged.sortby("valid_time").sortby("latitude", ascending=False).sortby("pressure_level", ascending=False)

@@ -3,8 +3,11 @@
 `plan_era5` validates a request (all that ``--dry-run`` needs) and splits it deterministically:
 a month of hourly u, v, z, t on 7 levels is ~21,000 fields, past the CDS cost limits, so each
 year is split into contiguous day blocks (by variable too when one day is already too much)
-of at most ``max_fields`` fields (variables x levels x days x hours) each. The ``parse_*``
-helpers read the CLI's text forms of hours, years, levels, area and band.
+of at most ``max_fields`` fields (variables x levels x days x hours) each. The CDS's limits
+are per dataset and change without notice, so `max_fields` is a first guess: the fetch
+`halve`s a refused part, and the limit that worked is kept in the dataset's manifest for the
+next plan of the same dataset (`learned_max_fields`). The ``parse_*`` helpers read the CLI's
+text forms of hours, years, levels, area and band.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ import calendar
 import hashlib
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Sequence
 
@@ -21,6 +24,7 @@ import numpy as np
 
 from rlhab.errors import RlhabError
 from rlhab.winds.areas import check_area, get_region
+from rlhab.winds.inputs import echo
 from rlhab.winds.atmosphere import altitude_km
 from rlhab.winds.layout import check_month, default_band_km, output_names
 
@@ -39,18 +43,25 @@ BYTES_PER_VALUE = 4  # float32, before netCDF compression
 def parse_hours(text: str) -> tuple[int, ...]:
     """'0-23', '0,6,12,18' or '0-23/3' -> sorted unique UTC hours."""
     out: set[int] = set()
+    shown = echo(str(text))
     try:
         for item in str(text).split(","):
             item = item.strip()
             rng, _, step = item.partition("/")
             lo, _, hi = rng.partition("-")
             a, b = int(lo), int(hi) if hi else int(lo)
-            out.update(range(a, b + 1, int(step) if step else 1))
+            by = int(step) if step else 1
+            if not (0 <= a <= 23 and 0 <= b <= 23):  # checked before expanding: 0-10000000000 is refused, not built
+                raise RlhabError(f"hours {shown}: hours must lie in 0-23 (e.g. 0-23, 0,12 or 0-23/3)")
+            if by < 1:
+                raise RlhabError(f"hours {shown}: the step after '/' must be at least 1 (e.g. 0-23/3)")
+            out.update(range(a, b + 1, by))
     except ValueError:
-        raise RlhabError(f"hours {text}: expected hours 0-23 like 0-23, 0,12 or 0-23/3") from None
-    if not out or min(out) < 0 or max(out) > 23:
-        raise RlhabError(f"hours {text}: hours must lie in 0-23 (e.g. 0-23, 0,12 or 0-23/3)")
+        raise RlhabError(f"hours {shown}: expected hours 0-23 like 0-23, 0,12 or 0-23/3") from None
+    if not out:
+        raise RlhabError(f"hours {shown}: no hour in it (e.g. 0-23, 0,12 or 0-23/3)")
     return tuple(sorted(out))
+
 
 
 def parse_years(items: Sequence[str]) -> tuple[int, ...]:
@@ -58,7 +69,7 @@ def parse_years(items: Sequence[str]) -> tuple[int, ...]:
     try:
         years = {int(y) for item in items for y in str(item).split(",") if y.strip()}
     except ValueError:
-        raise RlhabError(f"years {' '.join(map(str, items))}: expected years like 2023 or 2021,2022") from None
+        raise RlhabError(f"years {echo(' '.join(map(str, items)))}: expected years like 2023 or 2021,2022") from None
     if not years:
         raise RlhabError("years: give at least one year")
     return tuple(sorted(years))
@@ -69,9 +80,9 @@ def parse_levels(text: str) -> tuple[int, ...]:
     try:
         levels = {int(x) for x in str(text).split(",") if x.strip()}
     except ValueError:
-        raise RlhabError(f"levels_hpa {text}: expected integer pressure levels in hPa, e.g. 150,125,100,70,50,30,20") from None
+        raise RlhabError(f"levels_hpa {echo(str(text))}: expected integer pressure levels in hPa, e.g. 150,125,100,70,50,30,20") from None
     if len(levels) < 2 or min(levels) < 1 or max(levels) > 1000:
-        raise RlhabError(f"levels_hpa {text}: need at least 2 pressure levels between 1 and 1000 hPa")
+        raise RlhabError(f"levels_hpa {echo(str(text))}: need at least 2 pressure levels between 1 and 1000 hPa")
     return tuple(sorted(levels, reverse=True))
 
 
@@ -79,7 +90,7 @@ def parse_area(text: str) -> tuple[float, float, float, float]:
     """'N,W,S,E' in degrees -> a checked box."""
     parts = str(text).split(",")
     if len(parts) != 4:
-        raise RlhabError(f"area {text}: expected N,W,S,E in degrees, e.g. 45,-125,25,-95")
+        raise RlhabError(f"area {echo(str(text))}: expected N,W,S,E in degrees, e.g. 45,-125,25,-95")
     return check_area(parts, "area")
 
 
@@ -88,9 +99,9 @@ def parse_band(text: str) -> tuple[float, float]:
     try:
         lo, hi = (float(x) for x in str(text).split(","))
     except ValueError:
-        raise RlhabError(f"band_km {text}: expected min,max altitude in km, e.g. 15,25") from None
+        raise RlhabError(f"band_km {echo(str(text))}: expected min,max altitude in km, e.g. 15,25") from None
     if not 0.0 <= lo < hi <= 60.0:
-        raise RlhabError(f"band_km {text}: need 0 <= min < max <= 60")
+        raise RlhabError(f"band_km {echo(str(text))}: need 0 <= min < max <= 60")
     return lo, hi
 
 
@@ -157,6 +168,7 @@ class Era5Output:
     name: str
     out: Path | None  # a file instead of the store
     parts: tuple[Era5Part, ...]
+    max_fields: int  # the fields per request its parts were split by (the first guess, or what worked last time)
 
 
 @dataclass(frozen=True)
@@ -188,10 +200,47 @@ class Era5Plan:
         return sum(self.estimated_bytes(p) for p in self.parts)
 
 
-def _split(n_days: int, per_day: int, max_fields: int) -> list[np.ndarray]:
-    per_part = max(1, max_fields // per_day)
-    n_parts = math.ceil(n_days / per_part)
-    return np.array_split(np.arange(1, n_days + 1), n_parts)
+def split_part(part: Era5Part, max_fields: int) -> tuple[Era5Part, ...]:
+    """`part` as requests of at most `max_fields` fields: contiguous day blocks of all its
+    variables, or of one variable each when one day of all of them is already too much."""
+    if max_fields < 1:
+        raise RlhabError(f"max_fields {max_fields}: must be at least 1")
+    groups, per_day = [part.variables], len(part.variables) * len(part.levels_hpa) * len(part.hours)
+    if per_day > max_fields:
+        groups, per_day = [(v,) for v in part.variables], len(part.levels_hpa) * len(part.hours)
+        if per_day > max_fields:
+            raise RlhabError(
+                f"max_fields {max_fields}: one day of one variable on {len(part.levels_hpa)} levels at {len(part.hours)} hours "
+                f"is already {per_day} fields; ask for fewer `hours` or `levels_hpa`, or raise `max_fields`"
+            )
+    n_parts = math.ceil(len(part.days) / max(1, max_fields // per_day))
+    return tuple(
+        replace(part, days=tuple(int(d) for d in days), variables=group)
+        for group in groups
+        for days in np.array_split(np.array(part.days), n_parts)
+    )
+
+
+def halve(part: Era5Part) -> tuple[Era5Part, Era5Part] | None:
+    """Two requests that hold `part`: its days in two halves, else its variables; None for one day of one variable."""
+    if len(part.days) > 1:
+        a, b = np.array_split(np.array(part.days), 2)
+        return replace(part, days=tuple(int(d) for d in a)), replace(part, days=tuple(int(d) for d in b))
+    if len(part.variables) > 1:
+        k = (len(part.variables) + 1) // 2
+        return replace(part, variables=part.variables[:k]), replace(part, variables=part.variables[k:])
+    return None
+
+
+def learned_max_fields(home: Path | None, name: str) -> int | None:
+    """The fields per request that worked when store dataset `name` was last fetched (its manifest's `max_fields`)."""
+    if home is None:
+        return None
+    try:
+        value = json.loads((Path(home) / "datasets" / f"{name}.json").read_text(encoding="utf-8")).get("max_fields")
+    except (OSError, ValueError, AttributeError):  # no manifest, or one that vouches for nothing
+        return None
+    return value if isinstance(value, int) and not isinstance(value, bool) and value >= 1 else None
 
 
 def plan_era5(
@@ -203,22 +252,26 @@ def plan_era5(
     levels_hpa: Sequence[int] = DEFAULT_LEVELS_HPA,
     hours: Sequence[int] = tuple(range(24)),
     variables: Sequence[str] = ("u", "v", "z", "t"),
-    max_fields: int = DEFAULT_MAX_FIELDS,
+    max_fields: int | None = None,
     band_km: tuple[float, float] | None = None,
     name: str | None = None,
     out: Path | str | None = None,
     home: Path | None = None,
 ) -> Era5Plan:
-    """Check everything a request needs and split it into parts; raises RlhabError on bad input."""
+    """Check everything a request needs and split it into parts; raises RlhabError on bad input.
+
+    `max_fields` None: the limit that worked last time for the same store dataset (under
+    `home`), else DEFAULT_MAX_FIELDS; a number is the first guess whatever was learned.
+    """
     month = check_month(month)
     years = tuple(sorted(set(int(y) for y in years)))
     if not years or min(years) < 1940 or max(years) > 2100:
-        raise RlhabError(f"years {','.join(map(str, years))}: ERA5 starts in 1940; give years from 1940 on")
+        raise RlhabError(f"years {echo(','.join(map(str, years)))}: ERA5 starts in 1940; give years from 1940 on")
     reg = get_region(region, home)
     box = check_area(area, "area") if area is not None else reg.area
     unknown = [v for v in variables if v not in VARIABLES]
     if unknown:
-        raise RlhabError(f"variables {','.join(variables)}: unknown {', '.join(unknown)} (allowed: {', '.join(VARIABLES)})")
+        raise RlhabError(f"variables {echo(','.join(variables))}: unknown {echo(', '.join(unknown))} (allowed: {', '.join(VARIABLES)})")
     variables = tuple(v for v in VARIABLES if v in set(variables))
     lacking = [v for v in REQUIRED_VARIABLES if v not in variables]
     if lacking:
@@ -228,38 +281,22 @@ def plan_era5(
     lo_km, hi_km = float(altitude_km(levels_hpa[0] * 100.0)), float(altitude_km(levels_hpa[-1] * 100.0))
     if lo_km > band[0] or hi_km < band[1]:
         raise RlhabError(
-            f"levels_hpa {','.join(map(str, levels_hpa))}: span {lo_km:.1f}-{hi_km:.1f} km in the standard atmosphere, "
+            f"levels_hpa {echo(','.join(map(str, levels_hpa)))}: span {lo_km:.1f}-{hi_km:.1f} km in the standard atmosphere, "
             f"which does not bracket the {band[0]:g}-{band[1]:g} km band (include 150 or 125 hPa and 20 hPa)"
         )
     hours = tuple(sorted(set(int(h) for h in hours)))
-    if max_fields < 1:
+    if max_fields is not None and max_fields < 1:
         raise RlhabError(f"max_fields {max_fields}: must be at least 1")
     ny, nx = grid_size(box)
     if ny < 2 or nx < 2:
         raise RlhabError(f"area {','.join(f'{x:g}' for x in box)}: spans fewer than 2 grid points ({GRID_DEG} deg) in latitude or longitude")
 
-    per_day = len(variables) * len(levels_hpa) * len(hours)
-    if per_day <= max_fields:
-        groups = [variables]
-    else:
-        groups = [(v,) for v in variables]
-        per_day = len(levels_hpa) * len(hours)
-        if per_day > max_fields:
-            raise RlhabError(
-                f"max_fields {max_fields}: one day of one variable on {len(levels_hpa)} levels at {len(hours)} hours "
-                f"is already {per_day} fields; ask for fewer `hours` or `levels_hpa`, or raise `max_fields`"
-            )
-    names = {y: (n, o) for y, n, o in output_names(name, f"era5-{region}", month, years, out)}
     outputs = []
-    for year in years:
-        n_days = calendar.monthrange(year, month)[1]
-        parts = tuple(
-            Era5Part(year, month, tuple(int(d) for d in days), hours, group, levels_hpa, box)
-            for group in groups
-            for days in _split(n_days, per_day, max_fields)
-        )
-        outputs.append(Era5Output(year, names[year][0], names[year][1], parts))
-    return Era5Plan(region, box, month, levels_hpa, hours, variables, max_fields, band, tuple(outputs))
+    for year, ds_name, out_path in output_names(name, f"era5-{region}", month, years, out):
+        limit = max_fields or (learned_max_fields(home, ds_name) if out_path is None else None) or DEFAULT_MAX_FIELDS
+        whole = Era5Part(year, month, tuple(range(1, calendar.monthrange(year, month)[1] + 1)), hours, variables, levels_hpa, box)
+        outputs.append(Era5Output(year, ds_name, out_path, split_part(whole, limit), limit))
+    return Era5Plan(region, box, month, levels_hpa, hours, variables, max_fields or outputs[0].max_fields, band, tuple(outputs))
 
 
 def plan_rows(plan: Era5Plan) -> list[dict]:
