@@ -10,15 +10,18 @@ current step (the forecast, the frame, the balloons' positions and time: never t
 or the pre-drawn noise) and the observations, and returns actions [E, A] in {0, 1, 2}. The
 team reward is `rlhab.rewards`' `reward.kind`.
 
-With `checkpoint_dir`, each finished batch is saved there (atomically) and a later call with
-the same profile, seed and controller picks up the episodes already done: interrupted work
-resumes instead of starting over.
+With `checkpoint_dir`, each finished batch is saved there (atomically, with its own copy of
+the key: profile hash, controller fingerprint, seed, episodes) and a later call with the same
+profile, seed and controller picks up the episodes already done: interrupted work resumes
+instead of starting over; a damaged or foreign batch is run again.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
@@ -179,13 +182,18 @@ def _checkpoint_key(profile, controller: Controller, seed: int) -> dict:
     }
 
 
-def _open_checkpoints(checkpoint_dir: Path, key: dict) -> dict[int, tuple[Trajectories, int]]:
-    """episode -> (batch, row) for every finished batch saved under the same key."""
+def _open_checkpoints(checkpoint_dir: Path, key: dict, shape: tuple[int, int]) -> dict[int, tuple[Trajectories, int]]:
+    """episode -> (batch, row) for every finished batch saved under the same key.
+
+    A batch counts only if it reads whole, carries the same key itself (so losing key.json can
+    never let another seed's batch in) and has this run's (steps + 1, agents); anything else
+    is a leftover to run again.
+    """
     key_path = checkpoint_dir / "key.json"
     if key_path.is_file():
         try:
             saved = json.loads(key_path.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError):
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
             saved = None
         if saved != key:
             raise StoreError(
@@ -197,21 +205,40 @@ def _open_checkpoints(checkpoint_dir: Path, key: dict) -> dict[int, tuple[Trajec
         atomic_write_json(key_path, key)
     done: dict[int, tuple[Trajectories, int]] = {}
     for path in sorted(checkpoint_dir.glob("batch-*.npz")):
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                part = Trajectories.from_arrays(key["seed"], {k: z[k] for k in z.files})
-        except (OSError, ValueError, TypeError, KeyError):
-            continue  # unreadable leftovers are simply run again
+        part = _read_batch(path, key, shape)
+        if part is None:
+            continue  # unreadable, foreign or stale: simply run again
         for row, ep in enumerate(part.episode.tolist()):
             done[int(ep)] = (part, row)
     return done
 
 
-def _save_checkpoint(checkpoint_dir: Path, part: Trajectories) -> None:
+_KEY_ARRAY = "__key__"  # the batch's own copy of the checkpoint key, with its episodes
+
+
+def _batch_key(key: dict, episodes: np.ndarray) -> str:
+    return json.dumps({**key, "episodes": [int(e) for e in episodes]}, sort_keys=True)
+
+
+def _read_batch(path: Path, key: dict, shape: tuple[int, int]) -> Trajectories | None:
+    """A saved batch if it is whole and was saved under `key`, else None."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+        own_key = str(arrays.pop(_KEY_ARRAY))
+        part = Trajectories.from_arrays(key["seed"], arrays)
+        n = part.n_episodes
+        whole = part.x_km.shape == (n, *shape) and all(len(v) == n for v in arrays.values()) and part.reward.shape == (n, shape[0])
+    except (OSError, EOFError, ValueError, TypeError, KeyError, IndexError, zipfile.BadZipFile, zlib.error):
+        return None
+    return part if whole and n > 0 and own_key == _batch_key(key, part.episode) else None
+
+
+def _save_checkpoint(checkpoint_dir: Path, key: dict, part: Trajectories) -> None:
     final = checkpoint_dir / f"batch-{int(part.episode[0]):08d}-{part.n_episodes:05d}.npz"
     with atomic_path(final, suffix=".npz") as tmp:
         with open(tmp, "wb") as fh:
-            np.savez(fh, **part.arrays())
+            np.savez(fh, **part.arrays(), **{_KEY_ARRAY: np.array(_batch_key(key, part.episode))})
 
 
 def rollout(
@@ -241,9 +268,10 @@ def rollout(
     view = ForecastView.of(sim)
     flight = _Flight(sim, view, Observer(view, profile), reward_function(profile.reward))
     done: dict[int, tuple[Trajectories, int]] = {}
+    key = _checkpoint_key(profile, controller, seed)
     if checkpoint_dir is not None:
         checkpoint_dir = Path(checkpoint_dir)
-        done = _open_checkpoints(checkpoint_dir, _checkpoint_key(profile, controller, seed))
+        done = _open_checkpoints(checkpoint_dir, key, (sim.steps + 1, sim.n_agents))
         resumed = sum(int(e) in done for e in idx)
         if progress is not None and resumed:
             progress(resumed * sim.steps)
@@ -251,7 +279,7 @@ def rollout(
     for start in range(0, len(todo), batch_size):
         part = _rollout_batch(flight, controller, seed, todo[start : start + batch_size], progress)
         if checkpoint_dir is not None:
-            _save_checkpoint(checkpoint_dir, part)
+            _save_checkpoint(checkpoint_dir, key, part)
         for row, ep in enumerate(part.episode.tolist()):
             done[int(ep)] = (part, row)
     # join in the requested order: group consecutive rows that come from the same batch

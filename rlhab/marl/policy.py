@@ -13,7 +13,7 @@ import torch
 
 from rlhab.errors import RlhabError
 from rlhab.marl.networks import AgentNet
-from rlhab.marl.qmix import policy_spec
+from rlhab.marl.qmix import QLearner, QMIXConfig, policy_spec
 from rlhab.store import atomic_path
 
 CHECKPOINT_FORMAT = "rlhab-qmix"
@@ -65,16 +65,54 @@ def save_checkpoint(path: Path, sd: dict) -> None:
 
 
 def load_checkpoint(path: Path) -> dict:
+    """A checkpoint read back (weights_only) and checked whole, or one RlhabError naming the file.
+
+    Checked: the keys a policy and a resumed run read, and that its networks and optimiser load
+    into networks of the sizes its own spec and config give (a `QLearner` built on the CPU),
+    so a damaged file or one with other network sizes is named here, not met as a KeyError or
+    a size mismatch later.
+    """
     path = Path(path)
     if not path.is_file():
         raise RlhabError(f"checkpoint {path}: no such file")
     try:
         sd = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # a truncated or foreign file: say which, not a traceback
-        raise RlhabError(f"checkpoint {path}: cannot be read ({type(err).__name__})") from None
+    except Exception as err:  # a truncated or foreign file (torch raises many types): say which, not a traceback
+        raise RlhabError(f"{path}: corrupt or not written by rlhab (cannot be read: {type(err).__name__})") from None
     if not isinstance(sd, dict) or sd.get("format") != CHECKPOINT_FORMAT:
-        raise RlhabError(f"checkpoint {path}: not an rlhab QMIX checkpoint")
+        raise RlhabError(f"{path}: corrupt or not written by rlhab (not an rlhab QMIX checkpoint)")
+    try:
+        _check_checkpoint(sd)
+    except (KeyError, TypeError, ValueError, RuntimeError, AttributeError, IndexError, RlhabError) as err:
+        why = f"lacks {err.args[0]!r}" if isinstance(err, KeyError) else " ".join(str(err).split())[:160] or type(err).__name__
+        raise RlhabError(f"{path}: corrupt or not written by rlhab ({why})") from None
     return sd
+
+
+_COUNTERS = ("env_steps", "episodes", "update_credit", "best_score", "wall_s", "recent_episodes", "recent_losses")
+
+
+def _check_checkpoint(sd: dict) -> None:
+    """Raise KeyError/TypeError/ValueError/RuntimeError unless `sd` is whole (see `load_checkpoint`)."""
+    spec, config = sd["spec"], sd["config"]
+    sizes = [spec[k] for k in ("n_agents", "obs_size", "state_size", "n_actions")]
+    if not all(isinstance(n, int) and n >= 1 for n in sizes) or len(spec["agent_names"]) != spec["n_agents"]:
+        raise ValueError(f"spec {spec!r} is not a network's sizes")
+    cfg = QMIXConfig.from_dict({**config, "device": "cpu"})
+    QLearner(cfg, *sizes).load_state_dict(sd["learner"])  # every network and the optimiser, strictly
+    for section, keys in (("counters", _COUNTERS), ("rng", ("act", "sample"))):
+        lacking = [k for k in keys if k not in sd[section]]
+        if lacking:
+            raise KeyError(f"{section}.{lacking[0]}")
+    if not isinstance(sd["env"], dict):
+        raise TypeError("env is not a mapping")
+    if "replay" in sd:
+        replay = sd["replay"]
+        capacity, pos, size = int(replay["capacity"]), int(replay["pos"]), int(replay["size"])
+        if not (0 <= size <= capacity and 0 <= pos < max(capacity, 1)):
+            raise ValueError(f"replay size {size}, position {pos} do not fit its capacity {capacity}")
+        if any(len(t) != size for t in replay["fields"].values()):
+            raise ValueError(f"replay fields do not all hold {size} transitions")
 
 
 def load_policy(path: Path, device: str = "cpu") -> QMIXPolicy:

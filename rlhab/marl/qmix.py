@@ -272,6 +272,14 @@ class Trainer:
         return sd
 
     def load_state_dict(self, sd: dict) -> None:
+        """Continue from a checkpoint (checked whole by `policy.load_checkpoint`); one made for
+        other sizes than this run's profile gives, or whose episodes do not fit it, is refused."""
+        mine, theirs = policy_spec(self.venv), dict(sd["spec"])
+        if any(theirs.get(k) != mine[k] for k in ("n_agents", "obs_size", "state_size", "n_actions")):
+            raise RlhabError(
+                "checkpoint: made for {n_agents} agents, observations of {obs_size} and a state of {state_size} values; ".format_map(theirs)
+                + "this run's profile.yaml gives {n_agents}, {obs_size} and {state_size}".format_map(mine)
+            )
         self.learner.load_state_dict(sd["learner"])
         c = sd["counters"]
         self.env_steps, self.episodes = int(c["env_steps"]), int(c["episodes"])
@@ -280,8 +288,12 @@ class Trainer:
         self.recent_losses = [tuple(x) for x in c["recent_losses"]]
         self.act_rng.bit_generator.state = sd["rng"]["act"]
         self.sample_rng.bit_generator.state = sd["rng"]["sample"]
-        self.venv.load_state_dict(sd["env"])
-        self.replay.load_state_dict(sd["replay"])
+        try:
+            self.venv.load_state_dict(sd["env"])
+            self.replay.load_state_dict(sd["replay"])
+        except (KeyError, TypeError, ValueError, RuntimeError, IndexError, AttributeError) as err:
+            why = f"lacks {err.args[0]!r}" if isinstance(err, KeyError) else type(err).__name__
+            raise RlhabError(f"checkpoint: its in-flight episodes or replay do not fit this run ({why})") from None
 
 
 def policy_spec(venv: VecEnv) -> dict:

@@ -137,28 +137,38 @@ class Run(RunMeta):
 
     def trajectories(self):
         """The trajectories as an xarray Dataset, read into memory (the file is closed again)."""
-        import xarray as xr
-
-        path = self.dir / TRAJECTORIES_NC
-        if not path.is_file():
-            raise StoreError(f"{self.dir}: no trajectories.nc")
-        with xr.open_dataset(path) as ds:
-            return ds.load()
+        return self._read_trajectories(lambda ds: ds.load())
 
     def tracks(self, episodes: list[int], names: tuple[str, ...]) -> dict[int, dict[str, np.ndarray]]:
         """Some variables of some episodes from trajectories.nc (those it has), read without loading the rest."""
+        path = self.dir / TRAJECTORIES_NC
+
+        def pick(ds):
+            have = set(ds["episode"].values.tolist())
+            lost = [e for e in episodes if e not in have]
+            if lost:
+                raise StoreError(f"{path}: lacks episodes {lost[:10]}")
+            return ds[[n for n in names if n in ds]].sel(episode=list(episodes)).load()
+
+        sub = self._read_trajectories(pick)
+        return {e: {n: sub[n].sel(episode=e).values for n in names if n in sub} for e in episodes}
+
+    def _read_trajectories(self, read):
+        """`read(ds)` of trajectories.nc, or StoreError naming the file when it is missing, truncated or foreign."""
         import xarray as xr
 
         path = self.dir / TRAJECTORIES_NC
         if not path.is_file():
             raise StoreError(f"{self.dir}: no trajectories.nc")
-        with xr.open_dataset(path) as ds:
-            have = set(ds["episode"].values.tolist())
-            lost = [e for e in episodes if e not in have]
-            if lost:
-                raise StoreError(f"{path}: lacks episodes {lost}")
-            sub = ds[[n for n in names if n in ds]].sel(episode=list(episodes)).load()
-        return {e: {n: sub[n].sel(episode=e).values for n in names if n in sub} for e in episodes}
+        try:
+            with xr.open_dataset(path) as ds:
+                if "episode" not in ds.coords or "step" not in ds.coords:
+                    raise StoreError(f"{path}: corrupt or not written by rlhab (no episode/step axes)")
+                return read(ds)
+        except StoreError:
+            raise
+        except Exception as err:  # netCDF/HDF5 and xarray raise many types for a damaged file
+            raise StoreError(f"{path}: corrupt or not written by rlhab (cannot be read: {type(err).__name__})") from None
 
 
 def load_run(run_dir: Path) -> Run:

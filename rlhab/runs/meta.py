@@ -53,8 +53,15 @@ def _check(meta, path: Path) -> dict:
     if schema > SCHEMA:
         raise StoreError(f"{path}: schema {schema} is newer than this rlhab {__version__} reads ({SCHEMA}); upgrade rlhab")
     if meta.get("kind") not in KINDS:
-        raise StoreError(f"{path}: corrupt or not written by rlhab (kind {meta.get('kind')!r}; known: {', '.join(KINDS)})")
+        raise StoreError(f"{path}: corrupt or not written by rlhab (kind {str(meta.get('kind'))[:40]!r}; known: {', '.join(KINDS)})")
+    for key, kind in _HEADER_TYPES.items():
+        value = meta.get(key)
+        if key in meta and (not isinstance(value, kind) or isinstance(value, bool)):
+            raise StoreError(f"{path}: corrupt or not written by rlhab ({key} {str(value)[:40]!r} is not a {kind.__name__})")
     return meta
+
+
+_HEADER_TYPES = {"controller": str, "profile": str, "agents": int, "seed": int, "episodes": int, "winds": dict, "created": str}
 
 
 def read_text_file(path: Path, parse: Callable[[str], Any], missing: str) -> Any:

@@ -112,8 +112,7 @@ class MetricsLog:
         self.path = Path(run_dir) / METRICS_FILE
         self.rows: list[dict] = []
         if resume_step is not None and self.path.is_file():
-            with open(self.path, newline="", encoding="utf-8") as fh:
-                self.rows = [r for r in csv.DictReader(fh) if r.get("env_steps") and int(r["env_steps"]) <= resume_step]
+            self.rows = [r for r in _read_rows(self.path) if r.get("env_steps") and _step(r["env_steps"], self.path) <= resume_step]
         self._write()
 
     def add(self, env_steps: int, values: dict) -> None:
@@ -135,15 +134,32 @@ class MetricsLog:
         atomic_write_text(self.path, buf.getvalue())
 
 
-def read_train_metrics(path: Path) -> dict[str, np.ndarray]:
-    """metrics.csv of a training run as float columns (empty or unreadable cells -> NaN), or StoreError."""
+def _read_rows(path: Path) -> list[dict]:
+    """metrics.csv's rows as text, or StoreError naming the file."""
     try:
         with open(path, newline="", encoding="utf-8") as fh:
-            rows = list(csv.DictReader(fh))
+            reader = csv.DictReader(fh)
+            rows = list(reader)
+            if reader.fieldnames is not None and "env_steps" not in reader.fieldnames:
+                raise StoreError(f"{path}: corrupt or not written by rlhab (no env_steps column)")
+            return rows
     except OSError as err:
         raise StoreError(f"{path}: cannot be read ({err.strerror})") from None
     except (UnicodeDecodeError, csv.Error) as err:
         raise StoreError(f"{path}: corrupt or not written by rlhab ({type(err).__name__})") from None
+
+
+def _step(text: str, path: Path) -> int:
+    """A row's env_steps, or StoreError naming the file (a resumed run must not drop rows it cannot read)."""
+    try:
+        return int(text)
+    except ValueError:
+        raise StoreError(f"{path}: corrupt or not written by rlhab (env_steps {text[:40]!r} is not a whole number)") from None
+
+
+def read_train_metrics(path: Path) -> dict[str, np.ndarray]:
+    """metrics.csv of a training run as float columns (empty or unreadable cells -> NaN), or StoreError."""
+    rows = _read_rows(path)
     if not rows or "env_steps" not in rows[0]:
         raise StoreError(f"{path}: no rows with an env_steps column")
 
