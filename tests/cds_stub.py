@@ -36,6 +36,7 @@ from http.server import BaseHTTPRequestHandler
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from loopback_helpers import LoopbackServer, send_file
 
@@ -287,6 +288,19 @@ class _Handler(BaseHTTPRequestHandler):
             drop = not head and stub.drop_next > 0
             stub.drop_next -= drop
         send_file(self, job["body"], job["type"], head=head, drop=drop)
+
+
+
+@pytest.fixture()
+def cds(tmp_path, monkeypatch):
+    """A running stand-in CDS; the client finds it through CDSAPI_URL / CDSAPI_KEY only."""
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))  # no real ~/.cdsapirc can leak in
+    monkeypatch.delenv("CDSAPI_RC", raising=False)
+    monkeypatch.setenv("RLHAB_HOME", str(tmp_path / "rlhab"))
+    with CdsStub() as stub:
+        monkeypatch.setenv("CDSAPI_URL", stub.url)
+        monkeypatch.setenv("CDSAPI_KEY", stub.key)
+        yield stub
 
 
 if __name__ == "__main__":

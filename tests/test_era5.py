@@ -13,7 +13,7 @@ import pytest
 import xarray as xr
 from typer.testing import CliRunner
 
-from cds_stub import CdsStub, expected_uv, level_height_km
+from cds_stub import CdsStub, cds, expected_uv, level_height_km  # noqa: F401 (cds: the fixture)
 from loopback_helpers import one_error_line
 from rlhab.cli.main import app
 from rlhab.winds import era5
@@ -24,18 +24,6 @@ AREA = (37.0, -109.0, 33.0, -104.0)  # holds the 150 km circle around 35.0 N, 10
 HOURS = (0, 6, 12, 18)
 AREA_ARG = "37,-109,33,-104"
 runner = CliRunner()
-
-
-@pytest.fixture()
-def cds(tmp_path, monkeypatch):
-    """A running stand-in CDS; the client finds it through CDSAPI_URL / CDSAPI_KEY only."""
-    monkeypatch.setenv("HOME", str(tmp_path / "home"))  # no real ~/.cdsapirc can leak in
-    monkeypatch.delenv("CDSAPI_RC", raising=False)
-    monkeypatch.setenv("RLHAB_HOME", str(tmp_path / "rlhab"))
-    with CdsStub() as stub:
-        monkeypatch.setenv("CDSAPI_URL", stub.url)
-        monkeypatch.setenv("CDSAPI_KEY", stub.key)
-        yield stub
 
 
 def plan(**kw) -> era5.Era5Plan:

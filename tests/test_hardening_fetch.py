@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from cds_stub import CdsStub
+from cds_stub import cds  # noqa: F401 (the fixture)
 from igra2_helpers import write_month
 from loopback_helpers import one_error_line
 from rlhab.cli.main import app
@@ -21,17 +21,6 @@ from rlhab.winds.sources import resolve_wind_path
 
 runner = CliRunner()
 AREA_ARG = "37,-109,33,-104"  # 17 x 21 points; at 00/06/12/18 UTC a July is 124 times, 3,472 fields
-
-
-@pytest.fixture()
-def cds(tmp_path, monkeypatch):
-    monkeypatch.setenv("HOME", str(tmp_path / "home"))
-    monkeypatch.delenv("CDSAPI_RC", raising=False)
-    monkeypatch.setenv("RLHAB_HOME", str(tmp_path / "rlhab"))
-    with CdsStub() as stub:
-        monkeypatch.setenv("CDSAPI_URL", stub.url)
-        monkeypatch.setenv("CDSAPI_KEY", stub.key)
-        yield stub
 
 
 def fetch_cli(*args):

@@ -57,10 +57,11 @@ def _check(meta, path: Path) -> dict:
     for key, kind in _HEADER_TYPES.items():
         value = meta.get(key)
         if key in meta and (not isinstance(value, kind) or isinstance(value, bool)):
-            raise StoreError(f"{path}: corrupt or not written by rlhab ({key} {str(value)[:40]!r} is not a {kind.__name__})")
+            raise StoreError(f"{path}: corrupt or not written by rlhab ({key} {str(value)[:40]!r} is not {_TYPE_NAMES[kind]})")
     return meta
 
 
+_TYPE_NAMES = {str: "text", int: "a whole number", dict: "a mapping"}
 _HEADER_TYPES = {"controller": str, "profile": str, "agents": int, "seed": int, "episodes": int, "winds": dict, "created": str}
 
 

@@ -141,12 +141,13 @@ def _read_rows(path: Path) -> list[dict]:
             reader = csv.DictReader(fh)
             rows = list(reader)
             if reader.fieldnames is not None and "env_steps" not in reader.fieldnames:
-                raise StoreError(f"{path}: corrupt or not written by rlhab (no env_steps column)")
+                raise StoreError(f"{path}: corrupt or not written by rlhab (no rows with an env_steps column)")
             return rows
     except OSError as err:
         raise StoreError(f"{path}: cannot be read ({err.strerror})") from None
     except (UnicodeDecodeError, csv.Error) as err:
-        raise StoreError(f"{path}: corrupt or not written by rlhab ({type(err).__name__})") from None
+        why = "not CSV: " + " ".join(str(err).split())[:60] if isinstance(err, csv.Error) else type(err).__name__
+        raise StoreError(f"{path}: corrupt or not written by rlhab ({why})") from None
 
 
 def _step(text: str, path: Path) -> int:
