@@ -13,7 +13,7 @@ import pytest
 import xarray as xr
 from typer.testing import CliRunner
 
-from cds_stub import CdsStub, expected_uv, level_height_km
+from cds_stub import CdsStub, cds, expected_uv, level_height_km  # noqa: F401 (cds: the fixture)
 from loopback_helpers import one_error_line
 from rlhab.cli.main import app
 from rlhab.winds import era5
@@ -24,18 +24,6 @@ AREA = (37.0, -109.0, 33.0, -104.0)  # holds the 150 km circle around 35.0 N, 10
 HOURS = (0, 6, 12, 18)
 AREA_ARG = "37,-109,33,-104"
 runner = CliRunner()
-
-
-@pytest.fixture()
-def cds(tmp_path, monkeypatch):
-    """A running stand-in CDS; the client finds it through CDSAPI_URL / CDSAPI_KEY only."""
-    monkeypatch.setenv("HOME", str(tmp_path / "home"))  # no real ~/.cdsapirc can leak in
-    monkeypatch.delenv("CDSAPI_RC", raising=False)
-    monkeypatch.setenv("RLHAB_HOME", str(tmp_path / "rlhab"))
-    with CdsStub() as stub:
-        monkeypatch.setenv("CDSAPI_URL", stub.url)
-        monkeypatch.setenv("CDSAPI_KEY", stub.key)
-        yield stub
 
 
 def plan(**kw) -> era5.Era5Plan:
@@ -293,14 +281,13 @@ def test_an_old_style_key_is_refused(cds, monkeypatch):
     assert "old 'UID:KEY' pair" in line and "abcdef" not in line
 
 
-def test_a_request_refused_for_its_size_is_one_line_saying_how_to_split(cds, tmp_path):
-    cds.max_fields = 3000  # the whole month is one request of 3,472 fields
+def test_a_request_refused_even_at_one_day_of_one_variable_is_one_line_saying_what_to_ask(cds, tmp_path):
+    cds.max_fields = 20  # one day of one variable is 7 levels x 4 hours = 28 fields
     line = one_error_line(cli())
-    assert "refused" in line and "cost limits exceeded" in line and "--max-fields 3000" in line
+    assert "refused" in line and "cost limits exceeded" in line and "one day of one variable (28 fields)" in line
+    assert "--hours" in line and "--levels" in line
     assert not Store(tmp_path / "rlhab").has_dataset("era5-sw-us-2023-07")
-    result = cli("--max-fields", "2000")
-    assert result.exit_code == 0, result.output
-    assert all(len(r["day"]) * 4 * 7 * 4 <= 3000 for r in cds.executions)
+    assert cds.executions == [] and min(cds.refused) == 28
 
 
 def test_a_truncated_delivery_is_fetched_again(cds, tmp_path):
