@@ -170,3 +170,19 @@ def test_the_report_shows_every_controller_and_compares_with_either_reference(wi
     # without a planner run, --compare lookahead names the command that makes one
     sel = select_runs(store, [str(runs["baseline"]), str(runs["qmix"])], "lookahead")
     assert any("no lookahead run" in m and "--controller lookahead" in m for m in sel.missing)
+
+
+def test_a_plan_step_in_a_no_fly_zone_costs_as_much_as_one_outside_the_region():
+    from rlhab.controllers.lookahead import OUTSIDE_WEIGHT, LookaheadController
+
+    profile = load_profile("new_mexico.yaml", {"baseline.controller": "lookahead"})
+    planner = LookaheadController(profile)
+    region = planner.region
+    zone = np.asarray(region.no_fly_outlines_km()[0]).mean(axis=0)  # the box's centre, inside the state
+    free = zone + np.array([0.0, 80.0])  # north of the zone, still in New Mexico
+    assert region.no_fly_inside(*zone) and not region.no_fly_inside(*free) and region.inside(*free)
+    waypoints = np.array([[[*zone]], [[*free]]])  # each candidate sits on its own waypoint: d = 0
+    x = np.array([[[zone[0]]], [[free[0]]]])
+    y = np.array([[[zone[1]]], [[free[1]]]])
+    score = planner._score(x, y, waypoints)
+    assert score[1, 0, 0] == 0.0 and score[0, 0, 0] == -OUTSIDE_WEIGHT

@@ -20,10 +20,11 @@ predicts where each plan would carry it over `horizon_h` hours:
 Every candidate of every balloon of every episode is one element of [E, A, C] arrays, so a plan
 is one array pass per planning step. Scores (higher is better), averaged over the steps:
 
-    waypoint   -(d_waypoint / R + OUTSIDE_WEIGHT * outside), outside = beyond the circle
+    waypoint   -(d_waypoint / R + OUTSIDE_WEIGHT * outside), outside = beyond the region (R: its size)
     team       the paper's team reward (coverage and dispersion weights of the profile) of
                the team with this balloon on the candidate and its teammates on the plan
-               they fly now (candidate 0), minus OUTSIDE_WEIGHT * (km beyond the circle) / R
+               they fly now (candidate 0), minus OUTSIDE_WEIGHT * (km beyond the region) / R
+    both       minus OUTSIDE_WEIGHT for every step predicted inside a no-fly zone
 
 The best plan is then flown with greedy's rule (climb or sink toward the target in force,
 maintain within ``baseline.altitude_tolerance_km``); ties keep the plan flown. It reads only
@@ -34,11 +35,11 @@ on the batch size.
 from __future__ import annotations
 
 import itertools
-import math
 
 import numpy as np
 
 from rlhab.controllers.greedy import VoronoiController, action_toward, heading_miss_rad
+from rlhab.regions import build_region
 from rlhab.observe import Observed
 from rlhab.sim import ASCEND, DESCEND
 from rlhab.views import ForecastView
@@ -61,7 +62,7 @@ class LookaheadController:
         self.horizon_steps = max(1, round(cfg.horizon_h * 3600.0 / cfg.plan_step_s))
         self.segments = cfg.segments
         self.altitudes = cfg.altitudes
-        self.radius_km = profile.region.coverage_radius_km
+        self.region = build_region(profile.region)  # circle or polygon, with its no-fly zones
         self.coverage_weight = profile.reward.coverage_weight
         self.dispersion_weight = profile.reward.dispersion_weight
         self._columns = ColumnCache()
@@ -134,12 +135,15 @@ class LookaheadController:
 
     def _score(self, x: np.ndarray, y: np.ndarray, waypoints: np.ndarray) -> np.ndarray:
         """[E, A, C] one planning step's score of candidate positions (x, y) [E, A, C]."""
-        R = self.radius_km
-        r = np.hypot(x, y)
+        region, R = self.region, self.region.size_km
+        inside = region.inside(x, y)
+        # a step predicted in a no-fly zone costs as much as one outside the region
+        no_fly = OUTSIDE_WEIGHT * region.no_fly_inside(x, y) if region.has_no_fly else 0.0
         if self.objective == "waypoint":
             d = np.hypot(x - waypoints[..., 0, None], y - waypoints[..., 1, None])
-            return -(d / R + OUTSIDE_WEIGHT * (r > R))
-        return self._team_reward(x, y, r <= R) - OUTSIDE_WEIGHT * np.maximum(r - R, 0.0) / R
+            return -(d / R + OUTSIDE_WEIGHT * ~inside) - no_fly
+        outside_km = np.maximum(-region.boundary_distance_km(x, y), 0.0)
+        return self._team_reward(x, y, inside) - OUTSIDE_WEIGHT * outside_km / R - no_fly
 
     def _team_reward(self, x: np.ndarray, y: np.ndarray, inside: np.ndarray) -> np.ndarray:
         """[E, A, C] w_c N_in / N + w_d R_disp (`rlhab.rewards.paper_reward`) with balloon i on
@@ -158,7 +162,7 @@ class LookaheadController:
         total = others_sum[..., None] + inside * cand_sum
         pairs = n_in * (n_in - 1) / 2.0
         mean = np.divide(total, pairs, out=np.zeros_like(total), where=pairs > 0)
-        dispersion = np.where(n_in >= 2, np.minimum(mean / (self.radius_km / math.sqrt(A)), 1.0), 0.0)
+        dispersion = np.where(n_in >= 2, np.minimum(mean / self.region.dispersion_target_km(A), 1.0), 0.0)
         return self.coverage_weight * n_in / A + self.dispersion_weight * dispersion
 
 
