@@ -76,7 +76,7 @@ class Observer:
         """Observations of the balloons where `now` (a view placed with `at`) has them."""
         x, y, h = now.x_km, now.y_km, now.alt_km
         (E, N), L, R = x.shape, self.L, self.R
-        team = team_terms(x, y, h, R)
+        team = team_terms(x, y, h, R, sensor_radius_km=now.sensor_radius_km)
         d_goal, pair, inside = team.distance_km, team.pair_km, team.inside
         band = self.hi - self.lo
         # features are written straight into their slices of the output (no stacking copies)

@@ -82,9 +82,9 @@ class Observation(_Section):
 class Reward(_Section):
     """The team reward: which one (`rlhab.rewards.REWARDS`) and its weights."""
 
-    kind: str = Field("paper", description="name of the reward in rlhab.rewards")
-    coverage_weight: float = Field(10.0, ge=0.0)
-    dispersion_weight: float = Field(3.0, ge=0.0)
+    kind: str = Field("paper", description="name of the reward in rlhab.rewards: paper (eqs. 5-8) or coverage (in-region share + the share of the circle the footprints cover)")
+    coverage_weight: float = Field(10.0, ge=0.0, description="weight of N_in / N")
+    dispersion_weight: float = Field(3.0, ge=0.0, description="weight of the spreading term: R_disp (paper) or the covered share (coverage)")
 
     @field_validator("kind")
     @classmethod
@@ -129,6 +129,8 @@ class QMIXSection(_Section):
     """
 
     mixer: Literal["qmix", "vdn", "none"] = "qmix"
+    agent_net: Literal["mlp", "set"] = Field("mlp", description="mlp: the paper's network, one team size; set: teammates as a set, any team size (rlhab.marl.set_networks)")
+    train_agents: tuple[int, int] | None = Field(None, description="[min, max] team size drawn per training episode (agent_net set only); None: the profile's agents")
     total_steps: int = Field(2_000_000, ge=1, description="environment steps (one step of one episode)")
     lr: float = Field(5e-4, gt=0.0, le=1.0, description="paper: 1e-6")
     batch_size: int = Field(128, ge=1)
@@ -157,6 +159,15 @@ class QMIXSection(_Section):
     def _hidden(cls, v: tuple[int, ...]) -> tuple[int, ...]:
         if any(h < 1 for h in v):
             raise ValueError("must be a list of positive layer widths")
+        return v
+
+    @field_validator("train_agents")
+    @classmethod
+    def _team_range(cls, v: tuple[int, int] | None, info: ValidationInfo) -> tuple[int, int] | None:
+        if v is not None and not (1 <= v[0] <= v[1] <= 64):
+            raise ValueError("must be [min, max] team sizes with 1 <= min <= max <= 64")
+        if v is not None and info.data.get("agent_net") != "set":
+            raise ValueError("needs qmix.agent_net set (an mlp network flies one team size)")
         return v
 
 

@@ -11,6 +11,14 @@ The paper's reward (eqs. 5-8):
     R_team = w_c * N_in / N + w_d * R_disp
     R_disp = min(mean pairwise distance of balloons inside / d_target, 1)   if N_in >= 2, else 0
     d_target = R / sqrt(N)
+
+The coverage reward (``reward.kind: coverage``) swaps the capped dispersion term for the share of
+the circle that the union of the sensor footprints covers at that step:
+
+    R_team = w_c * N_in / N + w_d * A(circle  intersected with  union_i disc(p_i, r)) / A(circle)
+
+so spreading pays until the footprints stop overlapping and a balloon working at the boundary is
+paid for the part of its footprint still inside (the paper's reward never asks for either).
 """
 
 from __future__ import annotations
@@ -54,9 +62,11 @@ class TeamTerms:
     coverage: np.ndarray  # [...] N_in / N
     mean_separation_km: np.ndarray  # [...] mean distance over pairs inside (0 when < 2 inside)
     dispersion: np.ndarray  # [...] R_disp
+    sensor_radius_km: float | None = None  # the footprint radius r, for rewards that measure coverage
 
 
-def team_terms(x_km: np.ndarray, y_km: np.ndarray, alt_km: np.ndarray, radius_km: float, inside: np.ndarray | None = None) -> TeamTerms:
+def team_terms(x_km: np.ndarray, y_km: np.ndarray, alt_km: np.ndarray, radius_km: float, inside: np.ndarray | None = None,
+               sensor_radius_km: float | None = None) -> TeamTerms:  # fmt: skip
     """Measure a team at positions [..., A]. `inside` defaults to distance <= R; pass it to
     score recorded steps with the inside flags they were recorded with."""
     n = x_km.shape[-1]
@@ -77,6 +87,7 @@ def team_terms(x_km: np.ndarray, y_km: np.ndarray, alt_km: np.ndarray, radius_km
         coverage=n_in / n,
         mean_separation_km=mean_sep,
         dispersion=np.where(n_in >= 2, np.minimum(mean_sep / d_target, 1.0), 0.0),
+        sensor_radius_km=sensor_radius_km,
     )
 
 
@@ -85,8 +96,45 @@ def paper_reward(team: TeamTerms, settings) -> np.ndarray:
     return settings.coverage_weight * team.coverage + settings.dispersion_weight * team.dispersion
 
 
+FOOTPRINT_STRIPS = 256  # strips across the circle: the covered share is exact along each strip
+
+
+def footprint_share(x_km: np.ndarray, y_km: np.ndarray, radius_km: float, sensor_radius_km: float,
+                    strips: int = FOOTPRINT_STRIPS) -> np.ndarray:  # fmt: skip
+    """[...] share of the circle (radius R, at the origin) within `sensor_radius_km` of a balloon [..., A].
+
+    The circle is cut into `strips` horizontal strips; along each strip's midline the union of the
+    footprints' chords, clipped to the circle's chord, is measured exactly (sort by left end, sweep
+    a running right end), and both areas use the same midpoint rule, so a fully covered circle
+    scores exactly 1. Vectorised over every leading axis.
+    """
+    h = 2.0 * radius_km / strips
+    yc = -radius_km + h * (np.arange(strips) + 0.5)  # [S] strip midlines
+    chord = np.sqrt(radius_km**2 - yc**2)  # [S] half-width of the circle there
+    dy = yc[:, None] - np.asarray(y_km, dtype=np.float64)[..., None, :]  # [..., S, A]
+    half = np.sqrt(np.maximum(sensor_radius_km**2 - dy**2, 0.0))  # a footprint's half-chord (0: misses)
+    x = np.asarray(x_km, dtype=np.float64)[..., None, :]
+    lo = np.clip(x - half, -chord[:, None], chord[:, None])
+    hi = np.clip(x + half, -chord[:, None], chord[:, None])
+    hi = np.where(half > 0, hi, lo)  # a strip the footprint misses contributes nothing
+    order = np.argsort(lo, axis=-1)
+    lo, hi = np.take_along_axis(lo, order, axis=-1), np.take_along_axis(hi, order, axis=-1)
+    reach = np.maximum.accumulate(hi, axis=-1)  # furthest right end of intervals 0..k
+    before = np.concatenate([np.full_like(reach[..., :1], -np.inf), reach[..., :-1]], axis=-1)
+    covered = np.maximum(hi - np.maximum(lo, before), 0.0).sum(axis=-1)  # [..., S]
+    return covered.sum(axis=-1) / (2.0 * chord.sum())
+
+
+def coverage_reward(team: TeamTerms, settings) -> np.ndarray:
+    """[...] w_c * N_in / N + w_d * (share of the circle the union of footprints covers now)."""
+    if team.sensor_radius_km is None:
+        raise ValueError("reward.kind coverage needs the team's sensor radius (team_terms(..., sensor_radius_km=r))")
+    share = footprint_share(team.x_km, team.y_km, team.radius_km, team.sensor_radius_km)
+    return settings.coverage_weight * team.coverage + settings.dispersion_weight * share
+
+
 # name -> reward(team terms, the profile's reward section) -> [...] one number per team
-REWARDS: dict[str, Callable[[TeamTerms, object], np.ndarray]] = {"paper": paper_reward}
+REWARDS: dict[str, Callable[[TeamTerms, object], np.ndarray]] = {"paper": paper_reward, "coverage": coverage_reward}
 
 
 def reward_function(settings) -> Callable[[TeamTerms], np.ndarray]:

@@ -22,7 +22,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("rlhab.store", "rlhab.rewards", "rlhab.profile"),
     ("rlhab.winds",),
     ("rlhab.sim", "rlhab.views"),
-    ("rlhab.observe", "rlhab.metrics", "rlhab.render"),
+    ("rlhab.observe", "rlhab.observe_set", "rlhab.metrics", "rlhab.render"),
     ("rlhab.controllers", "rlhab.rollout", "rlhab.env"),
     ("rlhab.marl.networks", "rlhab.marl.replay", "rlhab.marl.vec", "rlhab.marl.qmix", "rlhab.marl.policy", "rlhab.marl.generic", "rlhab.marl"),
     ("rlhab.runs",),

@@ -8,6 +8,7 @@ from typing import Optional
 import typer
 
 from rlhab.cli.common import check_gif, console, err_console, guarded, print_summary, progress_columns, write_animation
+from rlhab.profile import parse_override
 from rlhab.runs import read_profile
 
 
@@ -16,6 +17,7 @@ def register(app: typer.Typer) -> None:
     @guarded
     def evaluate(
         run: Path = typer.Option(..., "--run", help="a training run folder (from rlhab train)"),
+        set_: Optional[list[str]] = typer.Option(None, "--set", help="override a key of the run's profile, e.g. --set agents=11 (a set policy flies any team size; repeatable)"),
         checkpoint: str = typer.Option("best", "--checkpoint", help="best or last"),
         episodes: int = typer.Option(100, "--episodes", "-n", help="episodes 0..n-1 of the seed"),
         seed: Optional[int] = typer.Option(None, "--seed", help="episode seed (default: the profile's seed)"),
@@ -39,7 +41,8 @@ def register(app: typer.Typer) -> None:
                     bar.update(task, total=episodes * _steps(run))
                 bar.advance(task, k)
 
-            result = evaluate_run(run, checkpoint, episodes, seed, out, batch_size, grid_km, device, progress)
+            overrides = dict(parse_override(item) for item in set_ or [])
+            result = evaluate_run(run, checkpoint, episodes, seed, out, batch_size, grid_km, device, progress, overrides=overrides)
         console.print(f"evaluate: {run} ({checkpoint}), {episodes} episodes of seed {result.rows[0]['seed']}", highlight=False)
         print_summary(result.summary)
         console.print(f"{result.wall_s:.1f} s; run written to {result.run_dir}", highlight=False)

@@ -15,13 +15,15 @@ from rlhab.views import ForecastView
 
 
 class QMIXController:
-    """Greedy, per balloon, on observed.obs; each decision held for the `decision_steps`
-    simulator steps the policy was trained with."""
+    """Greedy, per balloon, on observed.obs (or on `observe(view, observed)`, e.g. the set layout of
+    `rlhab.observe_set.SetObservation`); each decision held for the `decision_steps` simulator
+    steps the policy was trained with."""
 
     name = "qmix"
 
-    def __init__(self, policy, fingerprint: str, decision_steps: int = 1):
+    def __init__(self, policy, fingerprint: str, decision_steps: int = 1, observe=None):
         self.policy, self.decision_steps = policy, int(decision_steps)
+        self.observe = observe
         self.fingerprint = fingerprint  # rollout's resume key: another checkpoint never reuses batches
         self.held: np.ndarray | None = None
 
@@ -31,7 +33,7 @@ class QMIXController:
     def act(self, view: ForecastView, observed: Observed) -> np.ndarray:
         new = view.step % self.decision_steps == 0
         if self.held is None or new.any():
-            fresh = self.policy.act_batch(observed.obs)
+            fresh = self.policy.act_batch(observed.obs if self.observe is None else self.observe(view, observed))
             self.held = fresh if self.held is None else np.where(new[:, None], fresh, self.held)
         return self.held
 

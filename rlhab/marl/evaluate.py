@@ -17,9 +17,12 @@ from rlhab.controllers.policy import QMIXController
 from rlhab.errors import RlhabError
 from rlhab.marl.policy import QMIXPolicy, load_checkpoint
 from rlhab.marl.qmix import check_device
+from rlhab.marl.set_networks import set_own_size
 from rlhab.metrics import DEFAULT_GRID_KM, episode_metrics, summarize_rows
 from rlhab.rollout import rollout
 from rlhab.runs import CHECKPOINTS, existing_checkpoint, partial_dir, read_profile, write_run
+from rlhab.observe_set import SetObservation, own_size
+from rlhab.profile import load_profile
 from rlhab.store import Store, sha256_file
 from rlhab.winds import load_winds
 
@@ -43,8 +46,12 @@ def evaluate_run(
     device: str = "cpu",
     progress: Callable[[int], None] | None = None,
     store: Store | None = None,
+    overrides: dict | None = None,
 ) -> EvaluateResult:
-    """Episodes 0..episodes-1 of `seed` (default: the profile's) flown by a trained policy."""
+    """Episodes 0..episodes-1 of `seed` (default: the profile's) flown by a trained policy.
+
+    `overrides` change the run's profile for this evaluation (dotted keys, e.g. {"agents": 11}):
+    a set policy flies any team size; an mlp policy only the one it was trained with."""
     train_dir = Path(train_dir).expanduser()
     if checkpoint not in CHECKPOINTS:
         raise RlhabError(f"checkpoint {checkpoint}: not allowed (allowed: {', '.join(CHECKPOINTS)})", param="checkpoint")
@@ -55,12 +62,12 @@ def evaluate_run(
     if not train_dir.is_dir():
         raise RlhabError(f"train_dir {train_dir}: no such folder", param="train_dir")
     ck_path = existing_checkpoint(train_dir, checkpoint)
-    profile = read_profile(train_dir)
+    trained = read_profile(train_dir)
+    profile = load_profile(trained, overrides) if overrides else trained
     check_device(device)
     sd = load_checkpoint(ck_path)
     policy = QMIXPolicy.from_checkpoint(sd, device)
-    if policy.spec["n_agents"] != profile.agents or policy.spec["obs_size"] != profile.obs_size():
-        raise RlhabError(f"train_dir {train_dir}: the checkpoint's network does not fit the run's profile.yaml", param="train_dir")
+    check_policy_fits(policy, sd, trained, profile, train_dir)
     seed = profile.seed if seed is None else int(seed)
     if seed < 0:
         raise RlhabError(f"seed {seed}: must be >= 0", param="seed")
@@ -70,7 +77,8 @@ def evaluate_run(
     if run_dir.exists() and not run_dir.is_dir():
         raise RlhabError(f"out_dir {run_dir}: exists and is not a folder", param="out_dir")
     t0 = time.perf_counter()
-    controller = QMIXController(policy, sha256_file(ck_path), int(sd["config"].get("decision_interval_steps", 1)))
+    observe = SetObservation(profile) if sd["config"].get("agent_net", "mlp") == "set" else None
+    controller = QMIXController(policy, sha256_file(ck_path), int(sd["config"].get("decision_interval_steps", 1)), observe)
     traj = rollout(profile, winds, controller, seed, range(episodes), batch_size, progress, checkpoint_dir=partial_dir(run_dir))
     rows = episode_metrics(traj, profile, grid_km)
     wall_s = time.perf_counter() - t0
@@ -80,8 +88,23 @@ def evaluate_run(
         "checkpoint_sha256": controller.fingerprint,
         "checkpoint_env_steps": int(sd["counters"]["env_steps"]),
         "mixer": sd["config"]["mixer"],
+        "agent_net": sd["config"].get("agent_net", "mlp"),
         "grid_km": float(grid_km),
         "wall_s": round(wall_s, 3),
     }
     write_run(run_dir, "evaluate", controller.name, profile, traj, rows, meta)
     return EvaluateResult(run_dir=run_dir, rows=rows, summary=summarize_rows(rows), wall_s=wall_s)
+
+
+def check_policy_fits(policy: QMIXPolicy, sd: dict, trained, profile, train_dir: Path) -> None:
+    """The checkpoint's network reads this profile's observations: a set policy any team size with
+    the trained wind levels, an mlp policy only its own team size and observation."""
+    if sd["config"].get("agent_net", "mlp") == "set":
+        if set_own_size(policy.spec["obs_size"], policy.spec["n_agents"]) != own_size(profile.observation.levels):
+            raise RlhabError(f"train_dir {train_dir}: the checkpoint's network does not fit the profile's observation.levels", param="train_dir")
+        return
+    if profile.agents != trained.agents:
+        raise RlhabError(f"agents {profile.agents}: this mlp policy flies only the {trained.agents} balloons it was trained with "
+                         "(train with qmix.agent_net=set for any team size)", param="override")  # fmt: skip
+    if policy.spec["n_agents"] != profile.agents or policy.spec["obs_size"] != profile.obs_size():
+        raise RlhabError(f"train_dir {train_dir}: the checkpoint's network does not fit the run's profile.yaml", param="train_dir")

@@ -21,5 +21,8 @@ def train_qmix(env_fn: Callable[[], object], cfg: QMIXConfig) -> QMIXPolicy:
             f"decision_interval_steps {cfg.decision_interval_steps}: must be 1 on a PettingZoo env (actions are not held there)",
             param="decision_interval_steps",
         )
+    if cfg.agent_net != "mlp":
+        raise RlhabError(f"agent_net {cfg.agent_net}: needs rlhab's set-layout observations (rlhab train); use mlp on a PettingZoo env",
+                         param="agent_net")  # fmt: skip
     venv = ParallelVecEnv(env_fn, cfg.num_envs, cfg.seed)
     return QMIXPolicy.from_trainer(train(cfg, venv))

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from rlhab.errors import RlhabError
-from rlhab.marl.networks import AgentNet
+from rlhab.marl.set_networks import build_agent
 from rlhab.marl.qmix import policy_spec
 from rlhab.store import atomic_path
 
@@ -22,7 +22,7 @@ CHECKPOINT_FORMAT = "rlhab-qmix"
 class QMIXPolicy:
     """Greedy actions from the shared agent network; needs neither the mixer nor the state."""
 
-    def __init__(self, agent: AgentNet, spec: dict, config: dict):
+    def __init__(self, agent, spec: dict, config: dict):
         self.agent = agent.eval()
         self.spec, self.config = dict(spec), dict(config)
         self.agent_names = list(spec["agent_names"])
@@ -31,14 +31,14 @@ class QMIXPolicy:
     @classmethod
     def from_trainer(cls, trainer) -> "QMIXPolicy":
         spec = policy_spec(trainer.venv)
-        agent = AgentNet(spec["obs_size"], spec["n_agents"], spec["n_actions"], trainer.cfg.hidden_sizes)
+        agent = build_agent(trainer.cfg.agent_net, spec["obs_size"], spec["n_agents"], spec["n_actions"], trainer.cfg.hidden_sizes)
         agent.load_state_dict(trainer.learner.agent.state_dict())
         return cls(agent.to(trainer.learner.device), spec, trainer.cfg.to_dict())
 
     @classmethod
     def from_checkpoint(cls, sd: dict, device: str = "cpu") -> "QMIXPolicy":
         spec, config = sd["spec"], sd["config"]
-        agent = AgentNet(spec["obs_size"], spec["n_agents"], spec["n_actions"], tuple(config["hidden_sizes"]))
+        agent = build_agent(config.get("agent_net", "mlp"), spec["obs_size"], spec["n_agents"], spec["n_actions"], tuple(config["hidden_sizes"]))
         agent.load_state_dict(sd["learner"]["agent"])
         return cls(agent.to(device), spec, config)
 

@@ -37,7 +37,7 @@ from pydantic import ValidationError
 from torch import nn
 
 from rlhab.errors import RlhabError
-from rlhab.marl.networks import AgentNet, build_mixer
+from rlhab.marl.set_networks import build_networks
 from rlhab.marl.replay import ReplayBuffer
 from rlhab.marl.vec import VecEnv
 from rlhab.profile import QMIXSection, Seed
@@ -124,8 +124,8 @@ class QLearner:
         self.device = torch.device(cfg.device)
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(cfg.seed)
-            self.agent = AgentNet(obs_size, n_agents, n_actions, cfg.hidden_sizes).to(self.device)
-            self.mixer = build_mixer(cfg.mixer, n_agents, state_size, cfg.mixer_embed_dim).to(self.device)
+            agent, mixer = build_networks(cfg, n_agents, obs_size, state_size, n_actions)  # qmix.agent_net's
+            self.agent, self.mixer = agent.to(self.device), mixer.to(self.device)
         self.target_agent = copy.deepcopy(self.agent)
         self.target_mixer = copy.deepcopy(self.mixer)
         for p in (*self.target_agent.parameters(), *self.target_mixer.parameters()):
@@ -286,7 +286,7 @@ class Trainer:
 
 def policy_spec(venv: VecEnv) -> dict:
     return {"agent_names": list(venv.agent_names), "n_agents": venv.n_agents, "obs_size": venv.obs_size,
-            "state_size": venv.state_size, "n_actions": venv.n_actions}  # fmt: skip
+            "state_size": venv.state_size, "n_actions": venv.n_actions, **getattr(venv, "layout", {})}  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------------

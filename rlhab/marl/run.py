@@ -19,7 +19,8 @@ import torch
 from rlhab.errors import RlhabError, StoreError
 from rlhab.marl.policy import QMIXPolicy, load_checkpoint, save_checkpoint
 from rlhab.marl.qmix import Callbacks, QMIXConfig, Trainer, check_device, train
-from rlhab.marl.vec import EVAL_SEED_OFFSET, TRAIN_SEED_OFFSET, CoverageVecEnv
+from rlhab.marl.set_vec import coverage_vec_env
+from rlhab.marl.vec import EVAL_SEED_OFFSET, TRAIN_SEED_OFFSET
 from rlhab.profile import Profile, load_profile
 from rlhab.runs import (
     TRAIN_KIND, MetricsLog, checkpoint_path, create_train_folder, open_train_folder, run_header, tb_dir, write_train_meta,
@@ -29,9 +30,11 @@ from rlhab.store import Store, utc_now
 from rlhab.winds import load_winds
 
 
-def evaluate_greedy(sim, act: Callable[[np.ndarray], np.ndarray], seed: int, episodes: int, decision_steps: int = 1) -> dict:
-    """Mean episode reward, group TWR and separation ratio of a policy over episodes 0..n-1 of seed."""
-    venv = CoverageVecEnv(sim, episodes, seed, decision_steps)
+def evaluate_greedy(sim, act: Callable[[np.ndarray], np.ndarray], seed: int, episodes: int, decision_steps: int = 1,
+                    agent_net: str = "mlp") -> dict:  # fmt: skip
+    """Mean episode reward, group TWR and separation ratio of a policy over episodes 0..n-1 of seed
+    (the profile's team, in the observation layout `agent_net` reads)."""
+    venv = coverage_vec_env(sim, episodes, seed, decision_steps, agent_net)
     finished: list[dict] = []
     for _ in range(sim.steps // decision_steps):
         finished += venv.step(act(venv.obs)).finished
@@ -114,7 +117,7 @@ def train_run(
 
     winds = winds if winds is not None else load_winds(profile, store)
     sim = Simulator(profile, winds)
-    venv = CoverageVecEnv(sim, cfg.num_envs, TRAIN_SEED_OFFSET + cfg.seed, cfg.decision_interval_steps)
+    venv = coverage_vec_env(sim, cfg.num_envs, TRAIN_SEED_OFFSET + cfg.seed, cfg.decision_interval_steps, cfg.agent_net, cfg.train_agents)
     trainer = Trainer(cfg, venv)
     if ckpt is not None:
         trainer.load_state_dict(ckpt)
@@ -147,7 +150,7 @@ def train_run(
 
     def on_eval(tr: Trainer) -> float:
         pol = QMIXPolicy.from_trainer(tr)
-        res = evaluate_greedy(sim, pol.act_batch, EVAL_SEED_OFFSET + cfg.seed, cfg.eval_episodes, cfg.decision_interval_steps)
+        res = evaluate_greedy(sim, pol.act_batch, EVAL_SEED_OFFSET + cfg.seed, cfg.eval_episodes, cfg.decision_interval_steps, cfg.agent_net)
         curves.add(tr.env_steps, {"episodes": tr.episodes, "wall_s": round(tr.wall_s, 2), **{f"eval/{k}": v for k, v in res.items()}})
         if progress:
             progress({"event": "eval", "env_steps": tr.env_steps, **res})

@@ -1,0 +1,123 @@
+"""Networks for any team size (`qmix.agent_net: set`), on the set layout of `rlhab.observe_set`.
+
+    SetAgentNet   Q_i(own_i, wind_i, {teammate_j}) -> [n_actions]. The balloon's own features and
+                  wind column go through one encoder; each teammate slot through one shared
+                  encoder, pooled by masked mean and masked max; a head maps the three to Q.
+                  No one-hot id (it would fix N): balloons differ by what they observe.
+                  The parameter count does not depend on N, and reordering teammates leaves
+                  Q_i unchanged (pooling is symmetric).
+    SetQMixer     QMIX for any N: each balloon's state block is embedded by one shared encoder
+                  (phi_i); a team encoding g = f(masked mean and max of phi, global terms) is
+                  size-free. W1's row for balloon i comes from (phi_i, g), b1, w2 and V(s) from g;
+                  |W1|, |w2| >= 0 keep Q_tot monotonic in every Q_i:
+                      Q_tot = |w2(g)|^T elu(sum_i mask_i Q_i |W1(phi_i, g)| + b1(g)) + V(g)
+    SetVDNMixer   sum over the balloons present.  SetNoMixer  Q_i of the balloons present, 0 for
+                  padding (its TD target there is r: a constant, so it adds no gradient).
+
+`build_networks` is where a learner gets its agent network and mixer for `qmix.agent_net` (mlp:
+`rlhab.marl.networks`, unchanged).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from rlhab.errors import RlhabError
+from rlhab.marl.networks import AgentNet, build_mixer, mlp
+from rlhab.observe_set import GLOBAL_SIZE, MATE_SIZE
+
+AGENT_NETS = ("mlp", "set")
+
+
+def _masked_pool(e: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """e [..., M, H] (>= 0, ReLU output), mask [..., M, 1] -> [..., 2H]: mean and max over present slots."""
+    e = e * mask
+    mean = e.sum(dim=-2) / mask.sum(dim=-2).clamp(min=1.0)
+    top = e.amax(dim=-2) if e.shape[-2] else torch.zeros_like(mean)
+    return torch.cat([mean, top], dim=-1)
+
+
+class SetAgentNet(nn.Module):
+    """obs [..., N, own + 7 (M - 1)] -> Q [..., N, n_actions], for any N and M."""
+
+    def __init__(self, own_size: int, n_actions: int, hidden_sizes: tuple[int, ...]):
+        super().__init__()
+        H = hidden_sizes[0]
+        self.own_size = own_size
+        self.own_enc = nn.Sequential(nn.Linear(own_size, H), nn.ReLU())
+        self.mate_enc = nn.Sequential(nn.Linear(MATE_SIZE - 1, H), nn.ReLU())
+        self.head = mlp(3 * H, tuple(hidden_sizes[1:]), n_actions)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        mates = obs[..., self.own_size :].unflatten(-1, (-1, MATE_SIZE))  # [..., N, M - 1, 7]
+        pooled = _masked_pool(self.mate_enc(mates[..., 1:]), mates[..., :1])
+        return self.head(torch.cat([self.own_enc(obs[..., : self.own_size]), pooled], dim=-1))
+
+
+def _state_blocks(state: torch.Tensor, block: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """state [B, M * block + 4] -> (features [B, M, block - 1], mask [B, M, 1], global terms [B, 4])."""
+    blocks = state[:, :-GLOBAL_SIZE].unflatten(-1, (-1, block))
+    return blocks[..., 1:], blocks[..., :1], state[:, -GLOBAL_SIZE:]
+
+
+class SetQMixer(nn.Module):
+    """Monotonic mixing of any number of Q_i from per-balloon embeddings and a size-free team encoding."""
+
+    def __init__(self, own_size: int, embed_dim: int = 64, hypernet_dim: int = 64):
+        super().__init__()
+        E, H = embed_dim, hypernet_dim
+        self.block = 1 + own_size
+        self.phi = nn.Sequential(nn.Linear(own_size, H), nn.ReLU())
+        self.team = nn.Sequential(nn.Linear(2 * H + GLOBAL_SIZE, H), nn.ReLU())
+        self.w1 = nn.Linear(2 * H, E)
+        self.b1 = nn.Linear(H, E)
+        self.w2 = nn.Linear(H, E)
+        self.v = nn.Sequential(nn.Linear(H, E), nn.ReLU(), nn.Linear(E, 1))
+
+    def forward(self, q: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """q [B, M], state [B, M (1 + own) + 4] -> Q_tot [B, 1]."""
+        feats, mask, glob = _state_blocks(state, self.block)
+        phi = self.phi(feats)  # [B, M, H]
+        g = self.team(torch.cat([_masked_pool(phi, mask), glob], dim=-1))  # [B, H]
+        w1 = torch.abs(self.w1(torch.cat([phi, g[:, None].expand_as(phi)], dim=-1)))  # [B, M, E]
+        hidden = nn.functional.elu(torch.einsum("bm,bme->be", q * mask[..., 0], w1) + self.b1(g))
+        return (hidden * torch.abs(self.w2(g))).sum(dim=-1, keepdim=True) + self.v(g)
+
+
+class SetVDNMixer(nn.Module):
+    def __init__(self, own_size: int):
+        super().__init__()
+        self.block = 1 + own_size
+
+    def forward(self, q: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        return (q * _state_blocks(state, self.block)[1][..., 0]).sum(dim=1, keepdim=True)
+
+
+class SetNoMixer(SetVDNMixer):
+    def forward(self, q: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        return q * _state_blocks(state, self.block)[1][..., 0]
+
+
+def set_own_size(obs_size: int, n_agents: int) -> int:
+    """The own + wind part of a set observation of `n_agents` slots (its M)."""
+    return obs_size - MATE_SIZE * (n_agents - 1)
+
+
+def build_agent(agent_net: str, obs_size: int, n_agents: int, n_actions: int, hidden_sizes: tuple[int, ...]) -> nn.Module:
+    """The agent network `qmix.agent_net` names, for observations of `obs_size` and `n_agents` rows."""
+    if agent_net == "mlp":
+        return AgentNet(obs_size, n_agents, n_actions, hidden_sizes)
+    if agent_net == "set":
+        return SetAgentNet(set_own_size(obs_size, n_agents), n_actions, hidden_sizes)
+    raise RlhabError(f"agent_net {agent_net!r} is not known (allowed: {', '.join(AGENT_NETS)})", param="agent_net")
+
+
+def build_networks(cfg, n_agents: int, obs_size: int, state_size: int, n_actions: int) -> tuple[nn.Module, nn.Module]:
+    """(agent network, mixer) of a learner; for mlp exactly `AgentNet` then `build_mixer`, as before."""
+    agent = build_agent(cfg.agent_net, obs_size, n_agents, n_actions, tuple(cfg.hidden_sizes))
+    if cfg.agent_net == "mlp":
+        return agent, build_mixer(cfg.mixer, n_agents, state_size, cfg.mixer_embed_dim)
+    own = set_own_size(obs_size, n_agents)
+    mixers = {"qmix": lambda: SetQMixer(own, cfg.mixer_embed_dim), "vdn": lambda: SetVDNMixer(own), "none": lambda: SetNoMixer(own)}
+    return agent, mixers[cfg.mixer]()
