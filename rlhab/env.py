@@ -12,7 +12,15 @@
 | render | ``rgb_array``: the circle, balloons, trails and an altitude strip |
 
 Arguments: ``profile`` (bundled name, path or Profile), ``render_mode``, ``overrides`` (dotted
-keys), ``winds`` (a loaded `WindPair`, to share one between many envs), ``store``.
+keys), ``winds`` (a loaded `WindPair`, to share one between many envs), ``store``, ``layout``.
+
+``layout="set"`` (what ``qmix.agent_net: set`` reads, `rlhab.observe_set`): observation
+``Box(0, hi, (6 + 3 L + 7 (N - 1),))``, the own features and wind column as above, then one slot
+of 7 per teammate (present flag, east/north offset from the balloon, distance, altitude, relative
+altitude, its distance to the centre); state ``Box(0, hi, (N (7 + 3 L) + 4,))``, each balloon's
+block led by a present flag. Training pads both to the largest team of ``qmix.train_agents``
+(flag 0, all zeros), so one network reads every team size; a set network pools the slots, so
+neither the order of the teammates nor their number changes its parameters.
 
 ``reset(seed=S)`` starts episode 0 of seed S; each further ``reset()`` without a seed starts the
 next episode of that seed, so a run of resets walks the same episodes ``rlhab baseline --seed S``
@@ -28,6 +36,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from rlhab.observe import Observer, obs_high, state_high
+from rlhab.observe_set import SetObserver, set_obs_high, set_state_high
 from rlhab.profile import Profile, load_profile
 from rlhab.render import render_frame
 from rlhab.rewards import reward_function
@@ -46,6 +55,7 @@ class CoverageEnv(ParallelEnv):
         overrides: dict | None = None,
         winds: WindPair | None = None,
         store=None,
+        layout: str = "flat",
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r} is not supported (allowed: rgb_array or None)")
@@ -54,13 +64,19 @@ class CoverageEnv(ParallelEnv):
         self.winds = winds if winds is not None else load_winds(self.profile, store)
         self.sim = Simulator(self.profile, self.winds)
         self.view = ForecastView.of(self.sim)
+        if layout not in ("flat", "set"):
+            raise ValueError(f"layout {layout!r} is not supported (allowed: flat, set)")
         self.observer = Observer(self.view, self.profile)
+        self.set_observer = SetObserver(self.view, self.profile) if layout == "set" else None
         self.reward = reward_function(self.profile.reward)
         self.possible_agents = [f"balloon_{i}" for i in range(self.profile.agents)]
         self.agents: list[str] = []
-        self._obs_space = spaces.Box(0.0, obs_high(self.profile), dtype=np.float32)
+        N = self.profile.agents
+        obs_hi, state_hi = (obs_high(self.profile), state_high(self.profile)) if layout == "flat" else \
+            (set_obs_high(self.profile, N), set_state_high(self.profile, N))  # fmt: skip
+        self._obs_space = spaces.Box(0.0, obs_hi, dtype=np.float32)
         self._act_space = spaces.Discrete(3)
-        self.state_space = spaces.Box(0.0, state_high(self.profile), dtype=np.float32)
+        self.state_space = spaces.Box(0.0, state_hi, dtype=np.float32)
         self._seed = self.profile.seed
         self._next_episode = 0
         self._state = None
@@ -107,14 +123,20 @@ class CoverageEnv(ParallelEnv):
     def state(self) -> np.ndarray:
         if self._observed is None:
             raise RuntimeError("state() called before reset()")
-        return self._observed.state[0].copy()
+        return self._layout().state[0].copy()
 
     def close(self):
         pass
 
     # ---- helpers ----------------------------------------------------------------------------
+    def _layout(self):
+        """What the agents see in this env's layout (the flat one, or the set one of the same step)."""
+        if self.set_observer is None:
+            return self._observed
+        return self.set_observer.layout(self.view.at(self._state), self._observed)
+
     def _per_agent_obs(self) -> dict:
-        o = self._observed.obs[0]
+        o = self._layout().obs[0]
         return {ag: o[i].copy() for i, ag in enumerate(self.possible_agents)}
 
     def _infos(self) -> dict:

@@ -110,3 +110,14 @@ class SetObservation:
         if self.observer is None:
             self.observer = SetObserver(view, self.profile)
         return self.observer.layout(view, observed).obs
+
+
+def set_obs_high(profile: Profile, max_agents: int) -> np.ndarray:
+    """Upper bounds of a set observation (lower bounds are all 0)."""
+    own = np.concatenate([np.array([1, 1, 1, 1, 2, 1], dtype=np.float32), np.ones(3 * profile.observation.levels, dtype=np.float32)])
+    return np.concatenate([own, np.tile(np.array([1, 1, 1, 1, 1, 1, 2], dtype=np.float32), max_agents - 1)])
+
+
+def set_state_high(profile: Profile, max_agents: int) -> np.ndarray:
+    per = np.concatenate([np.array([1, 1, 1, 1, 2, 1, 1], dtype=np.float32), np.ones(3 * profile.observation.levels, dtype=np.float32)])
+    return np.concatenate([np.tile(per, max_agents), np.ones(GLOBAL_SIZE, dtype=np.float32)])

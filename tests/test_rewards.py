@@ -103,7 +103,7 @@ def test_recorded_inside_flags_override_the_distance():
 def test_the_profile_names_the_reward_and_unknown_names_list_the_allowed_ones():
     assert load_profile("six_agents.yaml").reward.kind == "paper"
     assert reward_function(Reward())(team_terms(*ring(3, 100.0), np.zeros(3), R_KM)) == pytest.approx(13.0)
-    with pytest.raises(ProfileError, match=r"reward.kind = 'fancy' is not allowed: unknown reward \(allowed: paper\)"):
+    with pytest.raises(ProfileError, match=r"reward.kind = 'fancy' is not allowed: unknown reward \(allowed: paper, coverage\)"):
         load_profile("six_agents.yaml", {"reward.kind": "fancy"})
 
 
