@@ -202,6 +202,8 @@ def test_an_mlp_policy_at_another_team_size_is_refused_with_one_line(shared_wind
     assert r.exit_code == 2
     line = r.output.strip()
     assert "\n" not in line and "--set: agents 4" in line and "flies only the 3 balloons" in line
+    r = CliRunner().invoke(app, ["evaluate", "--run", str(tmp_path / "mlp"), "--episodes", "2", "--set", "agnts=4"])
+    assert r.exit_code == 2 and "unknown key agnts" in r.output and "\n" not in r.output.strip()
 
 
 # ---- reward.kind: coverage, by hand -----------------------------------------------------------------

@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from rlhab.cli.common import check_gif, console, err_console, guarded, print_summary, progress_columns, write_animation
-from rlhab.profile import parse_override
+from rlhab.profile import load_profile, parse_override
 from rlhab.runs import read_profile
 
 
@@ -33,15 +33,15 @@ def register(app: typer.Typer) -> None:
         from rlhab.marl.evaluate import evaluate_run
 
         check_gif(animate)
+        overrides = dict(parse_override(item) for item in set_ or [])
         with Progress(*progress_columns(), console=err_console, transient=True) as bar:
             task = bar.add_task("evaluate (episode-steps)", total=None)
 
             def progress(k: int) -> None:
                 if bar.tasks[0].total is None:
-                    bar.update(task, total=episodes * _steps(run))
+                    bar.update(task, total=episodes * _steps(run, overrides))
                 bar.advance(task, k)
 
-            overrides = dict(parse_override(item) for item in set_ or [])
             result = evaluate_run(run, checkpoint, episodes, seed, out, batch_size, grid_km, device, progress, overrides=overrides)
         console.print(f"evaluate: {run} ({checkpoint}), {episodes} episodes of seed {result.rows[0]['seed']}", highlight=False)
         print_summary(result.summary)
@@ -50,5 +50,5 @@ def register(app: typer.Typer) -> None:
             write_animation(result.run_dir, animate)
 
 
-def _steps(run: Path) -> int:
-    return read_profile(run).episode.steps
+def _steps(run: Path, overrides: dict) -> int:
+    return load_profile(read_profile(run), overrides).episode.steps
