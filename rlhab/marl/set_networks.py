@@ -2,7 +2,8 @@
 
     SetAgentNet   Q_i(own_i, wind_i, {teammate_j}) -> [n_actions]. The balloon's own features and
                   wind column go through one encoder; each teammate slot through one shared
-                  encoder, pooled by masked mean and masked max; a head maps the three to Q.
+                  encoder (a quarter of the width: it runs N - 1 times per balloon), pooled by
+                  masked mean and masked max; a head maps the three to Q.
                   No one-hot id (it would fix N): balloons differ by what they observe.
                   The parameter count does not depend on N, and reordering teammates leaves
                   Q_i unchanged (pooling is symmetric).
@@ -43,11 +44,11 @@ class SetAgentNet(nn.Module):
 
     def __init__(self, own_size: int, n_actions: int, hidden_sizes: tuple[int, ...]):
         super().__init__()
-        H = hidden_sizes[0]
+        H, T = hidden_sizes[0], max(hidden_sizes[0] // 4, 8)  # teammates: a quarter of the width (N x the cost)
         self.own_size = own_size
         self.own_enc = nn.Sequential(nn.Linear(own_size, H), nn.ReLU())
-        self.mate_enc = nn.Sequential(nn.Linear(MATE_SIZE - 1, H), nn.ReLU())
-        self.head = mlp(3 * H, tuple(hidden_sizes[1:]), n_actions)
+        self.mate_enc = nn.Sequential(nn.Linear(MATE_SIZE - 1, T), nn.ReLU())
+        self.head = mlp(H + 2 * T, tuple(hidden_sizes[1:]), n_actions)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         mates = obs[..., self.own_size :].unflatten(-1, (-1, MATE_SIZE))  # [..., N, M - 1, 7]
