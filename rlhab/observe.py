@@ -86,7 +86,7 @@ class Observer:
         False, which spares the comparison and keeps the cache for the stepping batch."""
         h = now.alt_km
         (E, N), L, R = h.shape, self.L, self.R
-        team = team_terms(now.x_km, now.y_km, h, self.region)
+        team = team_terms(now.x_km, now.y_km, h, self.region, sensor_radius_km=now.sensor_radius_km)
         x, y = self.region.relative_km(now.x_km, now.y_km)  # from the target (a circle's: as they are)
         d_goal, pair, inside = team.distance_km, team.pair_km, team.inside
         band = self.hi - self.lo
