@@ -247,3 +247,8 @@ def test_training_pays_the_coverage_reward_it_is_asked_for(winds6):
     by_hand = 10.0 * team.coverage + 3.0 * footprint_share(state.x_km, state.y_km, R_KM, r_KM)
     assert out.rows["reward"] == pytest.approx(by_hand)
     assert not np.allclose(by_hand, 10.0 * team.coverage + 3.0 * team.dispersion)  # not the paper's
+
+
+def test_the_coverage_reward_is_refused_on_a_polygon_it_cannot_measure():
+    with pytest.raises(ProfileError, match="reward.kind coverage measures the footprints' share of a circle"):
+        load_profile("new_mexico.yaml", {"reward.kind": "coverage"})

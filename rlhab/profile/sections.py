@@ -293,6 +293,9 @@ class Profile(_Section):
     @model_validator(mode="after")
     def _region(self) -> "Profile":
         self.region.check()
+        if self.reward.kind == "coverage" and (self.region.shape != "circle" or self.region.no_fly):
+            # its footprint share is measured on the circle (rlhab.rewards.footprint_share)
+            raise ValueError("reward.kind coverage measures the footprints' share of a circle: use region.shape circle without no_fly zones, or reward.kind paper")
         return self
 
     # ---- derived sizes (methods, never stored) --------------------------------------------
