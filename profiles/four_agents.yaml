@@ -1,5 +1,5 @@
 # Four balloons covering a 150 km circle over central New Mexico in July (the paper's set-up).
-# Every key is documented in rlhab/profile.py; `rlhab profile show six_agents.yaml` prints the
+# Every key is documented in rlhab/profile/sections.py; `rlhab profile show six_agents.yaml` prints the
 # resolved profile with defaults filled in.
 agents: 4
 seed: 0
@@ -35,7 +35,7 @@ reward:
 # group TWR stayed at 0.13-0.19 for 400 k steps (1-minute decisions with lr 5e-4 and 128 x 128:
 # the same, over 300 k); the values used here reach 0.58 after 100 k steps and 0.72 after 300 k,
 # and 0.727 on the baseline's 100 episodes of seed 0 (baseline: 0.749) within 2 M steps, 13 min on
-# one core. Every key: rlhab/profile.py QMIXSection.
+# one core. Every key: rlhab/profile/sections.py QMIXSection.
 qmix:
   mixer: qmix
   total_steps: 2000000          # environment steps; paper: 20 M (converging near 5 M)

@@ -1,5 +1,5 @@
 # Six balloons covering the state of New Mexico in July: a non-convex polygon (the bootheel in the
-# south-west) with one no-fly zone. Every key is documented in rlhab/profile.py; `rlhab profile
+# south-west) with one no-fly zone. Every key is documented in rlhab/profile/sections.py; `rlhab profile
 # show new_mexico.yaml` prints the resolved profile. The outline and the zone are APPROXIMATE
 # (a handful of vertices), good for research runs, not for navigation.
 agents: 6

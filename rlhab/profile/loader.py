@@ -150,7 +150,7 @@ def _describe(err: ValidationError, data: Mapping[str, Any], source: str) -> str
     if first["type"] == "extra_forbidden":
         allowed = [k for k in section.model_fields if k != "name"] if section else []
         where = shown(".".join(keys[:-1]), quote=False) or "the top level"
-        hint = f"allowed in {where}: {', '.join(allowed)}" if allowed else "see rlhab/profile.py for the allowed keys"
+        hint = f"allowed in {where}: {', '.join(allowed)}" if allowed else "see rlhab/profile/sections.py for the allowed keys"
         return f"profile {source}: unknown key {loc} ({hint})"
     # the whole value the user wrote (pydantic reports only the bad item of a list)
     value: Any = data
