@@ -37,7 +37,16 @@ from rlhab.regions import Region, as_region
 
 
 def _pairwise_km(x_km: np.ndarray, y_km: np.ndarray) -> np.ndarray:
-    return np.hypot(x_km[..., :, None] - x_km[..., None, :], y_km[..., :, None] - y_km[..., None, :])
+    """[..., A, A] distances. Only pairs i < j are measured and mirrored: hypot(-a, -b) equals
+    hypot(a, b) exactly and the diagonal is exactly 0, so this is the full matrix, bit for bit,
+    for 2.5x fewer hypot calls (the reward's costliest line)."""
+    n = x_km.shape[-1]
+    i, j = np.triu_indices(n, 1)
+    d = np.hypot(x_km[..., i] - x_km[..., j], y_km[..., i] - y_km[..., j])
+    out = np.zeros((*np.shape(x_km)[:-1], n * n), dtype=d.dtype)
+    out[..., i * n + j] = d
+    out[..., j * n + i] = d
+    return out.reshape(*np.shape(x_km)[:-1], n, n)
 
 
 def distances_km(x_km: np.ndarray, y_km: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -129,3 +129,17 @@ def test_a_registered_reward_is_what_the_env_the_trainer_and_rollouts_pay(monkey
     venv = CoverageVecEnv(Simulator(profile, winds6), n_envs=2, seed=0)
     out = venv.step(np.ones((2, 3), dtype=np.int64))
     np.testing.assert_array_equal(out.rows["reward"], (np.hypot(venv.state.x_km, venv.state.y_km) <= R_KM).sum(-1))
+
+
+@pytest.mark.parametrize("shape", [(1,), (5, 1), (3, 2), (7, 6), (2, 4, 11)])
+def test_pairwise_distances_are_the_full_matrix_bit_for_bit(shape):
+    # only pairs i < j are measured and mirrored: the matrix must equal the naive one exactly
+    rng = np.random.default_rng(3)
+    x, y = rng.normal(0, 120, shape), rng.normal(0, 120, shape)
+    _, pair = distances_km(x, y)
+    naive = np.hypot(x[..., :, None] - x[..., None, :], y[..., :, None] - y[..., None, :])
+    assert pair.shape == shape + shape[-1:]
+    assert np.array_equal(pair, naive)
+    assert np.array_equal(pair, np.swapaxes(pair, -1, -2)) and not np.diagonal(pair, axis1=-2, axis2=-1).any()
+    _, three = distances_km(np.array([0.0, 3.0, 0.0]), np.array([0.0, 0.0, 4.0]))
+    assert three.tolist() == [[0.0, 3.0, 4.0], [3.0, 0.0, 5.0], [4.0, 5.0, 0.0]]
