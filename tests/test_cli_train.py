@@ -49,6 +49,11 @@ def test_train_writes_the_run_folder_and_resumes_to_more_steps(shared_winds, tmp
     # a decision is 4 episodes x 5 steps; updates start once replay holds a batch of 16 transitions
     # (4 decisions, 80 steps): decisions 4..12 credit 9 x 20 x 0.25 = 45 updates
     assert meta["updates"] == 45
+    # the process's peak memory: at least what the replay and torch itself hold, printed as well
+    import resource
+
+    assert 50 < meta["peak_rss_mb"] <= resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 + 0.1  # a peak only grows
+    assert "peak memory" in result.output
     assert set(os.listdir(out / "checkpoints")) == {"best.pt", "last.pt"}
     with open(out / "metrics.csv", newline="") as fh:
         assert next(csv.reader(fh)) == METRICS_COLUMNS

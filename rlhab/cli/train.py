@@ -64,7 +64,8 @@ def register(app: typer.Typer) -> None:
         console.print(
             f"trained {result['env_steps']:,} environment steps ({result['episodes']} episodes, {result['updates']:,} updates, "
             f"{result['updates_per_env_step']:g} updates per env step) in {result['wall_s']:,.0f} s; "
-            f"replay {result['bytes_per_transition']} bytes per transition",
+            f"replay {result['bytes_per_transition']} bytes per transition"
+            + (f"; peak memory {result['peak_rss_mb']:,.0f} MiB" if result.get("peak_rss_mb") is not None else ""),
             highlight=False,
         )
         console.print(f"run written to {result['run_dir']}", highlight=False)

@@ -24,7 +24,7 @@ from rlhab.marl.set_vec import coverage_vec_env
 from rlhab.marl.vec import EVAL_SEED_OFFSET, TRAIN_SEED_OFFSET
 from rlhab.profile import STEPS_MAX, Profile, check_int, check_seed, load_profile
 from rlhab.runs import (
-    TRAIN_KIND, MetricsLog, check_out_dir, checkpoint_path, create_train_folder, folder_lock, open_train_folder, run_header,
+    TRAIN_KIND, MetricsLog, check_out_dir, checkpoint_path, create_train_folder, folder_lock, open_train_folder, peak_rss_mb, run_header,
     tb_dir, write_train_meta,
 )
 from rlhab.sim import Simulator
@@ -179,7 +179,7 @@ def _train(run_dir: Path, profile: Profile, cfg: QMIXConfig, ckpt: dict | None, 
 
     def write_meta(tr: Trainer, status: str) -> None:
         meta.update(status=status, env_steps=tr.env_steps, episodes=tr.episodes, updates=tr.learner.updates,
-                    wall_s=round(tr.wall_s, 1), best_eval_episode_reward=None if math.isinf(tr.best_score) else tr.best_score,
+                    wall_s=round(tr.wall_s, 1), peak_rss_mb=peak_rss_mb(), best_eval_episode_reward=None if math.isinf(tr.best_score) else tr.best_score,
                     updated=utc_now())  # fmt: skip
         write_train_meta(run_dir, meta)
 

@@ -17,14 +17,14 @@ from rlhab.runs.lock import LOCK_FILE, check_out_dir, folder_lock
 from rlhab.runs.meta import KINDS, SCHEMA, RunMeta, read_meta, read_profile, run_header, write_meta
 from rlhab.runs.train import (
     CHECKPOINTS, METRICS_COLUMNS, TRAIN_KIND, MetricsLog, TrainRun, checkpoint_path, create_train_folder,
-    existing_checkpoint, load_train_run, open_train_folder, read_train_metrics, tb_dir, write_train_meta,
+    existing_checkpoint, load_train_run, open_train_folder, peak_rss_mb, read_train_metrics, tb_dir, write_train_meta,
 )
 
 __all__ = [
     "CHECKPOINTS", "EPISODE_KINDS", "KINDS", "LOCK_FILE", "METRICS_COLUMNS", "PARTIAL_DIR", "SCHEMA", "TRAIN_KIND",
     "MetricsLog", "Run", "RunMeta", "TrainRun", "check_out_dir", "checkpoint_path", "create_train_folder", "csv_text",
     "existing_checkpoint", "find_runs", "folder_lock", "find_train_runs", "load_any", "load_run", "load_train_run",
-    "open_train_folder", "partial_dir", "read_meta", "read_profile", "read_train_metrics", "resolve_run_dir",
+    "open_train_folder", "partial_dir", "peak_rss_mb", "read_meta", "read_profile", "read_train_metrics", "resolve_run_dir",
     "run_header", "tb_dir", "trajectories_dataset", "trajectories_from_dataset", "write_meta", "write_run",
     "write_train_meta",
 ]  # fmt: skip

@@ -15,10 +15,16 @@ from __future__ import annotations
 
 import csv
 import io
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+try:
+    import resource
+except ImportError:  # not on POSIX: no peak memory figure
+    resource = None
 
 from rlhab.errors import StoreError
 from rlhab.profile import Profile
@@ -26,6 +32,15 @@ from rlhab.runs.meta import META_FILE, PROFILE_FILE, RunMeta, read_meta, read_pr
 from rlhab.store import atomic_write_text, make_dir
 
 TRAIN_KIND = "train"
+
+
+def peak_rss_mb() -> float | None:
+    """This process's peak resident memory so far in MiB (run.json's `peak_rss_mb`), None where the
+    OS does not say. A sweep worker that ran earlier trials reports the peak over all of them."""
+    if resource is None:
+        return None
+    kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux, bytes on macOS
+    return round(kib / (2**20 if sys.platform == "darwin" else 2**10), 1)
 METRICS_FILE = "metrics.csv"
 TB_DIR = "tb"
 CHECKPOINTS = ("best", "last")
