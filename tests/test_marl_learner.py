@@ -9,7 +9,8 @@ import torch
 from qmix_helpers import TwoStepGame
 from rlhab.errors import RlhabError
 from rlhab.marl.networks import MIXERS
-from rlhab.marl.qmix import QMIXConfig, Trainer, check_device, double_q_targets, linear_epsilon, set_torch_threads, train
+from rlhab.marl.qmix import QMIXConfig, Trainer, check_device, double_q_targets, set_torch_threads, train
+from rlhab.marl.schedules import linear_epsilon, linear_lr
 from rlhab.marl.replay import ReplayBuffer
 from rlhab.marl.vec import CoverageVecEnv, ParallelVecEnv, coverage_replay_fields
 from rlhab.profile import QMIXSection
@@ -132,13 +133,13 @@ def test_loading_a_checkpoint_into_a_trainer_with_another_buffer_size_names_it()
     assert info.value.param == "buffer_size"
 
 
-def _coverage_trainer(winds6, overlap: bool) -> Trainer:
+def _coverage_trainer(winds6, overlap: bool, **changes) -> Trainer:
     from rlhab.profile import load_profile
     from rlhab.sim import Simulator
 
     profile = load_profile("six_agents.yaml", {"episode.steps": 40})
     cfg = QMIXConfig.from_profile(profile, num_envs=8, batch_size=16, learning_starts=64, buffer_size=500,
-                                  hidden_sizes=(16,), mixer_embed_dim=8, updates_per_env_step=0.1, target_update_interval=3)  # fmt: skip
+                                  hidden_sizes=(16,), mixer_embed_dim=8, updates_per_env_step=0.1, target_update_interval=3, **changes)  # fmt: skip
     return Trainer(cfg, CoverageVecEnv(Simulator(profile, winds6), cfg.num_envs, 0, cfg.decision_interval_steps), overlap=overlap)
 
 
@@ -181,3 +182,38 @@ def test_torch_threads_default_to_one_and_refuse_zero():
         assert info.value.param == "threads"
     finally:
         torch.set_num_threads(before)
+
+
+def test_the_learning_rate_schedule_is_linear_then_stays_and_off_by_default():
+    cfg = QMIXConfig(lr=1e-3, lr_end=1e-4, lr_decay_steps=1000)
+    assert linear_lr(cfg, 0) == 1e-3
+    assert linear_lr(cfg, 500) == pytest.approx(5.5e-4, rel=1e-12)  # halfway: (1e-3 + 1e-4) / 2
+    assert linear_lr(cfg, 1000) == pytest.approx(1e-4, rel=1e-12) and linear_lr(cfg, 10**9) == linear_lr(cfg, 1000)
+    assert linear_lr(QMIXConfig(lr=1e-3), 10**9) == 1e-3  # no lr_end: the lr throughout
+    with pytest.raises(RlhabError, match="lr_end"):
+        QMIXConfig(lr_end=0.0)
+
+
+def _run_updates(tr: Trainer, iterations: int = 12) -> tuple[list, list]:
+    losses = []
+    for _ in range(iterations):
+        tr.iterate()
+        losses += tr.recent_losses
+        tr.recent_losses = []
+    return losses, [p.detach().clone() for p in tr.learner.params]
+
+
+def test_a_learning_rate_schedule_reaches_the_optimiser_and_changes_only_what_it_says(winds6):
+    plain_losses, plain_w = _run_updates(_coverage_trainer(winds6, False))
+    # lr_end equal to lr: the optimiser is handed the same rate, so every number is the same
+    same_losses, same_w = _run_updates(_coverage_trainer(winds6, False, lr_end=5e-4))
+    assert same_losses == plain_losses and all(torch.equal(a, b) for a, b in zip(plain_w, same_w))
+    tr = _coverage_trainer(winds6, False, lr_end=5e-5, lr_decay_steps=1000)
+    losses, w = _run_updates(tr)
+    # the rate of the last update is the schedule's at the step count when it ran
+    steps_per_iteration = tr.cfg.num_envs * tr.cfg.decision_interval_steps
+    assert tr.learner.optimizer.param_groups[0]["lr"] == linear_lr(tr.cfg, tr.env_steps) == linear_lr(tr.cfg, 12 * steps_per_iteration)
+    assert tr.learner.optimizer.param_groups[0]["lr"] < 5e-4
+    # the first loss is measured before any step at the new rate; every later one follows other steps
+    assert losses[0] == plain_losses[0] and all(a != b for a, b in zip(losses[1:], plain_losses[1:]))
+    assert not all(torch.equal(a, b) for a, b in zip(plain_w, w))

@@ -79,6 +79,18 @@ def test_resume_continues_exactly(straight, tmp_path, winds6):
     assert _rows(out) == _rows(straight)
 
 
+def test_a_resumed_run_continues_its_learning_rate_schedule(tmp_path, winds6):
+    scheduled = {"qmix.lr_end": 5e-5, "qmix.lr_decay_steps": 200}
+    straight_out, out = tmp_path / "straight", tmp_path / "run"
+    train_run(tiny_profile(**scheduled), out=straight_out, winds=winds6)
+    train_run(tiny_profile(**scheduled), steps=120, out=out, winds=winds6)
+    train_run(resume=out, steps=240, winds=winds6)
+    a, b = load_checkpoint(straight_out / "checkpoints" / "last.pt"), load_checkpoint(out / "checkpoints" / "last.pt")
+    _same_learner(a, b)
+    assert a["learner"]["optimizer"]["param_groups"][0]["lr"] == b["learner"]["optimizer"]["param_groups"][0]["lr"] == pytest.approx(5e-5)
+    assert _rows(out) == _rows(straight_out)
+
+
 def test_resume_after_a_kill_drops_what_the_dead_session_logged_past_its_checkpoint(straight, tmp_path, winds6):
     out = tmp_path / "run"
     train_run(tiny_profile(), steps=120, out=out, winds=winds6)

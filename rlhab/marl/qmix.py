@@ -42,6 +42,7 @@ from torch import nn
 from rlhab.errors import RlhabError
 from rlhab.marl.set_networks import build_networks
 from rlhab.marl.replay import ReplayBuffer
+from rlhab.marl.schedules import linear_epsilon, linear_lr
 from rlhab.marl.vec import VecEnv
 from rlhab.profile import QMIXSection, Seed
 
@@ -104,11 +105,6 @@ def set_torch_threads(threads: int | None = None) -> int:
         if torch.get_num_interop_threads() != 1:
             torch.set_num_interop_threads(1)
     return torch.get_num_threads()
-
-
-def linear_epsilon(cfg: QMIXConfig, env_steps: int) -> float:
-    frac = min(env_steps / cfg.epsilon_decay_steps, 1.0)
-    return cfg.epsilon_start + frac * (cfg.epsilon_end - cfg.epsilon_start)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -212,6 +208,10 @@ class QLearner:
             self.sync_target()
         return float(loss.detach()), float(q_tot.detach().mean())
 
+    def set_lr(self, lr: float) -> None:
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+
     def sync_target(self) -> None:
         self.target_agent.load_state_dict(self.agent.state_dict())
         self.target_mixer.load_state_dict(self.mixer.state_dict())
@@ -276,6 +276,8 @@ class Trainer:
             n = int(self.update_credit)
             self.update_credit -= n
             if n:
+                if cfg.lr_end is not None:  # without a schedule the optimiser is never touched
+                    self.learner.set_lr(linear_lr(cfg, self.env_steps))
                 self._updates(n)
         return out.finished
 

@@ -225,6 +225,8 @@ class QMIXSection(_Section):
     train_agents: tuple[int, int] | None = Field(None, description="[min, max] team size drawn per training episode (agent_net set only); None: the profile's agents")
     total_steps: int = Field(2_000_000, ge=1, le=STEPS_MAX, description="environment steps (one step of one episode)")
     lr: float = Field(5e-4, gt=0.0, le=1.0, description="paper: 1e-6")
+    lr_end: float | None = Field(None, gt=0.0, le=1.0, description="learning rate reached after lr_decay_steps, linearly from lr; None: lr throughout")
+    lr_decay_steps: int = Field(2_000_000, ge=1, le=STEPS_MAX, description="environment steps of the decay to lr_end (then lr_end stays)")
     batch_size: int = Field(128, ge=1, le=65_536, description="transitions per gradient update")
     buffer_size: int = Field(1_000_000, ge=1, le=10_000_000, description="transitions the replay holds (allocated up front)")
     gamma: float = Field(0.99, ge=0.0, le=1.0, description="discount per decision")
