@@ -7,6 +7,7 @@ machine.
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import os
 import signal
@@ -123,6 +124,38 @@ def test_in_process_sweep_without_ray_fails_only_the_bad_grid_value_and_refuses_
 
 
 # ---- Ray ------------------------------------------------------------------------------------
+@needs_ray
+def test_a_local_instance_listens_on_loopback_only_even_where_ray_was_imported_first(tmp_path):
+    """Every listening socket of the private instance (GCS, raylet, agents, workers) is on the
+    loopback interface and the node's address is 127.0.0.1, also in a process that imported ray
+    before rlhab started it (Ray reads its one-machine setting at import: `rlhab sweep` once did
+    exactly that and its servers listened on every interface)."""
+    code = f"""
+import json, os, sys
+sys.path.insert(0, {str(Path(__file__).parent)!r})
+import ray
+from ray._private import ray_constants
+from loopback_helpers import listening_addresses
+from rlhab.store import Store
+from rlhab.sweep.execute import _start_ray
+from pathlib import Path
+_start_ray(None, 1, Store(Path({str(tmp_path / "home")!r})))
+assert ray.get(ray.remote(lambda: 7).remote()) == 7  # a worker is up, and listening too
+out = dict(node=ray.nodes()[0]["NodeManagerAddress"], listening=listening_addresses(os.getpid()),
+           setting_restored=ray_constants.ENABLE_RAY_CLUSTER)
+ray.shutdown()
+print(json.dumps(out))
+"""
+    env = {k: v for k, v in os.environ.items() if k not in ("RAY_ADDRESS", "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER")}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert out["node"] == "127.0.0.1"
+    assert len(out["listening"]) >= 3, out  # at least the GCS, the raylet and the worker
+    assert all(ipaddress.ip_address(a.rsplit(":", 1)[0]).is_loopback for a in out["listening"]), out["listening"]
+    assert out["setting_restored"] is True  # joining a real cluster later still finds the outward address
+
+
 @needs_ray
 def test_a_ray_sweep_writes_the_single_commands_run_folders_and_a_rerun_does_no_work(embedded_home, tmp_path):
     out = tmp_path / "s"

@@ -114,13 +114,35 @@ def _start_ray(address: str | None, workers: int, store: Store) -> None:
         return
     spill = store.root.resolve() / "ray-spill"
     spill.mkdir(parents=True, exist_ok=True)
-    # Ray resolves 127.0.0.1 to the machine's outward address (and listens on all interfaces)
-    # unless told this is a one-machine instance; Ray reads this when it is first imported
+    # Ray resolves 127.0.0.1 to the machine's outward address, and its servers then listen on every
+    # interface, unless told this is a one-machine instance. It reads that setting when it is first
+    # imported, so a process that imported ray earlier (a user's program, a test) would keep the
+    # outward address: the constant is set as well (ray 2.x reads it at each lookup). The tests
+    # check every listening socket of the instance's processes.
     with _environ({"RAY_USAGE_STATS_ENABLED": "0", "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}):
         import ray
 
-        ray.init(address="local", num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1",
-                 _temp_dir=str(_ray_temp_dir(store)), object_spilling_directory=str(spill), **common)  # fmt: skip
+        with _one_machine():
+            ray.init(address="local", num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1",
+                     _temp_dir=str(_ray_temp_dir(store)), object_spilling_directory=str(spill), **common)  # fmt: skip
+
+
+@contextlib.contextmanager
+def _one_machine() -> Iterator[None]:
+    """Ray's one-machine setting for the block, even where ray was imported before (then restored,
+    so a later join of a real cluster from this process resolves its outward address again)."""
+    try:
+        from ray._private import ray_constants
+    except ImportError:
+        yield
+        return
+    before = getattr(ray_constants, "ENABLE_RAY_CLUSTER", None)
+    ray_constants.ENABLE_RAY_CLUSTER = False
+    try:
+        yield
+    finally:
+        if before is not None:
+            ray_constants.ENABLE_RAY_CLUSTER = before
 
 
 def execute_ray(tasks: list[Task], address: str | None, workers: int, retries: int, store: Store,
@@ -128,9 +150,9 @@ def execute_ray(tasks: list[Task], address: str | None, workers: int, retries: i
     """Every trial as a Ray task (one CPU each); an evaluate task takes its train task's result as
     an argument, so Ray runs it after. `poll` is called about once a second while tasks run (a
     trial's start shows in its attempts file, written by the worker)."""
+    _start_ray(address, workers, store)  # first: it imports ray under the settings above
     import ray
 
-    _start_ray(address, workers, store)
     try:
         remote = ray.remote(run_trial).options(num_cpus=1, max_retries=retries, retry_exceptions=False)
         refs: dict[str, Any] = {}
