@@ -32,15 +32,6 @@ from rlhab.runs.meta import META_FILE, PROFILE_FILE, RunMeta, read_meta, read_pr
 from rlhab.store import atomic_write_text, make_dir
 
 TRAIN_KIND = "train"
-
-
-def peak_rss_mb() -> float | None:
-    """This process's peak resident memory so far in MiB (run.json's `peak_rss_mb`), None where the
-    OS does not say. A sweep worker that ran earlier trials reports the peak over all of them."""
-    if resource is None:
-        return None
-    kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux, bytes on macOS
-    return round(kib / (2**20 if sys.platform == "darwin" else 2**10), 1)
 METRICS_FILE = "metrics.csv"
 TB_DIR = "tb"
 CHECKPOINTS = ("best", "last")
@@ -50,6 +41,15 @@ METRICS_COLUMNS = [
     "losses/td_loss", "losses/q_mean",
     "eval/episode_reward", "eval/group_twr", "eval/separation_ratio",
 ]  # fmt: skip
+
+
+def peak_rss_mb() -> float | None:
+    """This process's peak resident memory so far in MiB (run.json's `peak_rss_mb`), None where the
+    OS does not say. A sweep worker that ran earlier trials reports the peak over all of them."""
+    if resource is None:
+        return None
+    kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux, bytes on macOS
+    return round(kib / (2**20 if sys.platform == "darwin" else 2**10), 1)
 
 
 @dataclass(frozen=True)
