@@ -17,6 +17,7 @@ import torch
 from rlhab.baseline import VoronoiController
 from rlhab.controllers import make_controller
 from rlhab.errors import RlhabError
+from rlhab.marl.decode_process import default_mode
 from rlhab.marl.networks import AgentNet, build_mixer
 from rlhab.marl.qmix import QMIXConfig, Trainer, set_torch_threads
 from rlhab.marl.replay import ReplayBuffer
@@ -86,7 +87,7 @@ def bench_train(min_seconds: float = 10.0, repeats: int = 1) -> dict:
         cfg = QMIXConfig.from_profile(profile, learning_starts=0, buffer_size=200_000, hidden_sizes=hidden)
         rates, urates, frates, brates = [], [], [], []
         for _ in range(repeats):
-            tr = Trainer(cfg, CoverageVecEnv(sim, cfg.num_envs, 0, cfg.decision_interval_steps))
+            tr = Trainer(cfg, CoverageVecEnv(sim, cfg.num_envs, 0, cfg.decision_interval_steps), overlap=default_mode())
             for _ in range(2):  # replay past a batch, first updates done
                 tr.iterate()
             in_updates = _time_updates(tr)
@@ -96,6 +97,7 @@ def bench_train(min_seconds: float = 10.0, repeats: int = 1) -> dict:
             rates.append((tr.env_steps - n0) / el)
             urates.append((tr.learner.updates - u0) / el)
             frates.append((tr.learner.updates - u0) / in_updates())
+            tr.close()
             if not label:
                 brates.append(_bare_updates_per_s(cfg, tr.venv, max(min_seconds / 2, 0.2)))
         out[f"train_env_steps_per_s{label}"] = float(np.median(rates))
@@ -110,6 +112,7 @@ def bench_train(min_seconds: float = 10.0, repeats: int = 1) -> dict:
             out["train_hidden_sizes"] = "x".join(map(str, cfg.hidden_sizes))
             out["train_bytes_per_transition"] = tr.replay.bytes_per_transition()
             out["train_torch_threads"] = torch.get_num_threads()
+            out["train_decode_overlap"] = tr.overlap  # as `rlhab train` runs: "process" where a fork is safe
     eleven = ReplayBuffer(1, coverage_replay_fields(11), 11).bytes_per_transition()
     out["train_bytes_per_transition_11_agents"] = eleven
     out["train_replay_1e6_11_agents_mb"] = eleven * 1e6 / 2**20

@@ -143,21 +143,65 @@ def _coverage_trainer(winds6, overlap: bool, **changes) -> Trainer:
     return Trainer(cfg, CoverageVecEnv(Simulator(profile, winds6), cfg.num_envs, 0, cfg.decision_interval_steps), overlap=overlap)
 
 
-def test_decoding_the_next_batch_in_a_second_thread_changes_no_number(winds6):
+def _losses_and_weights(tr: Trainer, iterations: int = 12):
+    losses = []
+    for _ in range(iterations):
+        tr.iterate()
+        losses += tr.recent_losses
+        tr.recent_losses = []
+    tr.close()
+    return losses, [p.detach().clone() for p in tr.learner.params], tr.learner.updates
+
+
+def test_decoding_the_next_batch_in_a_thread_or_a_helper_process_changes_no_number(winds6):
     """The overlap of decoding with the update is a speed setting only: the same losses in the
-    same order, the same weights, bit for bit."""
-    runs = []
-    for overlap in (False, True):
-        tr = _coverage_trainer(winds6, overlap)
-        losses = []
-        for _ in range(12):
+    same order, the same weights, bit for bit, whether the trainer decodes, a second thread does,
+    or the forked helper process (`rlhab train`'s default here) does."""
+    l0, w0, n0 = _losses_and_weights(_coverage_trainer(winds6, "none"))
+    assert n0 > 10
+    for overlap in ("thread", "process", True):
+        l1, w1, n1 = _losses_and_weights(_coverage_trainer(winds6, overlap))
+        assert (n1, l1) == (n0, l0), overlap
+        assert all(torch.equal(a, b) for a, b in zip(w0, w1)), overlap
+
+
+def test_the_helper_process_decodes_every_team_size_of_a_set_training(winds6):
+    """A set training's replay holds team sizes the helper's fork never stepped: it builds their
+    observers itself, and the numbers are still the trainer's own."""
+    from rlhab.marl.set_vec import SetCoverageVecEnv
+    from rlhab.profile import load_profile
+    from rlhab.sim import Simulator
+
+    profile = load_profile("six_agents.yaml", {"episode.steps": 40})
+    cfg = QMIXConfig.from_profile(profile, num_envs=8, batch_size=16, learning_starts=64, buffer_size=500, hidden_sizes=(16,),
+                                  mixer_embed_dim=8, updates_per_env_step=0.1, agent_net="set", train_agents=(2, 5))  # fmt: skip
+    make = lambda mode: Trainer(cfg, SetCoverageVecEnv(Simulator(profile, winds6), 8, 0, 1, (2, 5)), overlap=mode)  # noqa: E731
+    reference = _losses_and_weights(make("none"), 120)
+    tr = make("process")
+    while tr.decoding._helper is None:
+        tr.iterate()
+    sizes_at_fork = set(tr.venv.teams)
+    losses, weights, updates = _losses_and_weights(tr, 120 - tr.env_steps // 8)
+    assert set(tr.venv.teams) > sizes_at_fork  # later episodes brought sizes the fork never had
+    assert updates == reference[2] > 50 and tr.recent_losses == [] and reference[0][-len(losses):] == losses
+    assert all(torch.equal(a, b) for a, b in zip(reference[1], weights))
+
+
+def test_a_helper_process_that_dies_is_one_clear_error(winds6):
+    tr = _coverage_trainer(winds6, "process")
+    while tr.decoding._helper is None:
+        tr.iterate()
+    tr.decoding._helper._proc.kill()
+    tr.decoding._helper._proc.join()
+    with pytest.raises(RlhabError, match="replay decoding process ended unexpectedly"):
+        for _ in range(5):
             tr.iterate()
-            losses += tr.recent_losses
-            tr.recent_losses = []
-        runs.append((losses, [p.detach().clone() for p in tr.learner.params], tr.learner.updates))
-    (l0, w0, n0), (l1, w1, n1) = runs
-    assert n0 == n1 > 10 and l0 == l1
-    assert all(torch.equal(a, b) for a, b in zip(w0, w1))
+    tr.close()
+
+
+def test_an_unknown_overlap_is_refused(winds6):
+    with pytest.raises(RlhabError, match="overlap 'gpu': not allowed \\(allowed: none, thread, process\\)"):
+        _coverage_trainer(winds6, "gpu")
 
 
 def test_update_is_prepare_then_learn_on_the_same_numbers(winds6):

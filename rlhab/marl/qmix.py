@@ -10,8 +10,9 @@ One iteration of the loop:
      go into replay; episodes that hit the time limit restart (truncation, not termination);
   3. `updates_per_env_step` gradient updates are credited per environment step taken (fractions
      carry over), so the learning per environment step does not change with the number of
-     parallel episodes or the decision interval. A second thread decodes each update's batch
-     from replay while the previous update runs (`Trainer(overlap=...)`): results are identical.
+     parallel episodes or the decision interval. A helper process (or a second thread) decodes
+     each update's batch from replay while the previous update runs (`Trainer(overlap=...)`):
+     results are identical.
 
 An update samples B transitions and minimises (Q_tot(s, a) - y)^2 with the double-Q target
 
@@ -30,7 +31,6 @@ import math
 import signal
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Callable, Literal, NamedTuple
 
@@ -40,6 +40,7 @@ from pydantic import ValidationError
 from torch import nn
 
 from rlhab.errors import RlhabError
+from rlhab.marl.decode_process import Decoding
 from rlhab.marl.set_networks import build_networks
 from rlhab.marl.replay import ReplayBuffer
 from rlhab.marl.schedules import linear_epsilon, linear_lr
@@ -243,9 +244,11 @@ def _rng(seed: int, stream: int) -> np.random.Generator:
 class Trainer:
     """Everything a run is: learner, replay, environments, counters, RNGs. `state_dict` is a checkpoint."""
 
-    def __init__(self, cfg: QMIXConfig, venv: VecEnv, overlap: bool = True):
+    def __init__(self, cfg: QMIXConfig, venv: VecEnv, overlap: str | bool = "thread"):
         self.cfg, self.venv = cfg, venv
-        self.overlap, self._pool = bool(overlap), None  # decode the next batch during an update (same results)
+        # decode the next batch during an update: in a helper "process", a "thread", or "none" (same results)
+        self.overlap = {True: "thread", False: "none"}.get(overlap, overlap)
+        self.decoding = Decoding(venv.decode, self.overlap)
         self.learner = QLearner(cfg, venv.n_agents, venv.obs_size, venv.state_size, venv.n_actions)
         self.replay = ReplayBuffer(cfg.buffer_size, venv.replay_fields, venv.n_agents)
         self.act_rng, self.sample_rng = _rng(cfg.seed, 1), _rng(cfg.seed, 2)
@@ -283,27 +286,21 @@ class Trainer:
 
     def _updates(self, n: int) -> None:
         """n updates on n batches sampled together, each decoded on its own (small arrays stay in
-        cache). With `overlap`, a second thread decodes and prepares batch k + 1 while update k
-        runs (torch and most of numpy release the GIL): the same rows, the same numbers."""
+        cache), batch k + 1 while update k runs where `overlap` says so (`Decoding`): the same
+        rows, the same numbers, in every mode."""
         B, rows = self.cfg.batch_size, self.replay.sample(n * self.cfg.batch_size, self.sample_rng)
-        chunks = ({name: a[k * B : (k + 1) * B] for name, a in rows.items()} for k in range(n))
-        if not self.overlap:
-            for chunk in chunks:
-                self.recent_losses.append(self.learner.learn(self._prepare(chunk)))
-            return
-        if self._pool is None:
-            self._pool = ThreadPoolExecutor(1, thread_name_prefix="rlhab-decode")
-        ahead = self._pool.submit(self._prepare, next(chunks))
-        for k in range(n):
-            batch = ahead.result()
-            if k + 1 < n:
-                ahead = self._pool.submit(self._prepare, next(chunks))
-            self.recent_losses.append(self.learner.learn(batch))
+        chunks = [{name: a[k * B : (k + 1) * B] for name, a in rows.items()} for k in range(n)]
+        for chunk, decoded in self.decoding.each(chunks):
+            self.recent_losses.append(self.learner.learn(self._batch(chunk, decoded)))
 
-    def _prepare(self, rows: dict[str, np.ndarray]) -> Batch:
-        obs, state, next_obs, next_state = self.venv.decode(rows)
+    def _batch(self, rows: dict[str, np.ndarray], decoded: tuple[np.ndarray, ...]) -> Batch:
+        obs, state, next_obs, next_state = decoded
         t = lambda a: torch.as_tensor(np.ascontiguousarray(a), device=self.learner.device)  # noqa: E731
         return self.learner.prepare(t(obs), t(state), t(rows["action"]), t(rows["reward"]), t(next_obs), t(next_state), t(rows["terminated"]))
+
+    def close(self) -> None:
+        """Stop the decoding helper (process or thread); a later update starts a new one."""
+        self.decoding.close()
 
     def pop_losses(self) -> tuple[float | None, float | None]:
         if not self.recent_losses:

@@ -19,6 +19,7 @@ import torch
 
 from rlhab.errors import RlhabError, StoreError
 from rlhab.marl.policy import QMIXPolicy, load_checkpoint, save_checkpoint
+from rlhab.marl.decode_process import default_mode
 from rlhab.marl.qmix import Callbacks, QMIXConfig, Trainer, check_device, set_torch_threads, train
 from rlhab.marl.set_vec import coverage_vec_env
 from rlhab.marl.vec import EVAL_SEED_OFFSET, TRAIN_SEED_OFFSET
@@ -161,7 +162,7 @@ def _train(run_dir: Path, profile: Profile, cfg: QMIXConfig, ckpt: dict | None, 
     """The training itself, into a run folder that is set up and locked."""
     sim = Simulator(profile, winds)
     venv = coverage_vec_env(sim, cfg.num_envs, TRAIN_SEED_OFFSET + cfg.seed, cfg.decision_interval_steps, cfg.agent_net, cfg.train_agents)
-    trainer = Trainer(cfg, venv)
+    trainer = Trainer(cfg, venv, overlap=default_mode())  # replay decoding in a helper process where safe
     if ckpt is not None:
         trainer.load_state_dict(ckpt)
     winds_sources = {"forecast": winds.forecast.source, "truth": winds.truth.source}
@@ -213,6 +214,7 @@ def _train(run_dir: Path, profile: Profile, cfg: QMIXConfig, ckpt: dict | None, 
     try:
         trainer = train(cfg, venv, Callbacks(on_log, on_eval, on_checkpoint, on_progress), trainer)
     finally:
+        trainer.close()
         curves.close()
     if trainer.interrupted:
         raise KeyboardInterrupt
