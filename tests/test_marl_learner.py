@@ -1,5 +1,6 @@
 """The learner's known traps: double-Q off-by-one, truncation, schedules, replay and config."""
 
+import copy
 from typing import get_args
 
 import numpy as np
@@ -197,6 +198,35 @@ def test_a_helper_process_that_dies_is_one_clear_error(winds6):
         for _ in range(5):
             tr.iterate()
     tr.close()
+
+
+def test_updates_interrupted_mid_way_leave_the_helper_usable(winds6):
+    """Ctrl-C inside an update leaves the helper's next batch unread: the next updates drop it
+    and go on, on the numbers of a trainer that decodes in line from the same state."""
+    tr, ref = _coverage_trainer(winds6, "process"), _coverage_trainer(winds6, "none")
+    while tr.decoding._helper is None:
+        tr.iterate()
+        ref.iterate()
+    learn, calls = tr.learner.learn, []
+
+    def interrupted(batch):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return learn(batch)
+
+    tr.learner.learn = interrupted
+    with pytest.raises(KeyboardInterrupt):
+        tr._updates(4)
+    assert tr.decoding._helper._pending is not None
+    tr.learner.learn = learn
+    ref.learner.load_state_dict(copy.deepcopy(tr.learner.state_dict()))  # the optimiser's moments must not be shared
+    ref.sample_rng.bit_generator.state = tr.sample_rng.bit_generator.state
+    tr.recent_losses, ref.recent_losses = [], []
+    tr._updates(3)
+    ref._updates(3)
+    tr.close()
+    assert len(tr.recent_losses) == 3 and tr.recent_losses == ref.recent_losses
 
 
 def test_an_unknown_overlap_is_refused(winds6):

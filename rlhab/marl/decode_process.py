@@ -115,9 +115,10 @@ class DecodeProcess:
         self._next_slot = 0
 
     def submit(self, rows: dict[str, np.ndarray]) -> None:
-        """Decode `rows` into the slot the batch before the last one used."""
+        """Decode `rows` into the slot the batch before the last one used. A result never fetched
+        (its updates were interrupted) is fetched and dropped first."""
         if self._pending is not None:
-            raise RuntimeError("DecodeProcess: result() of the previous batch first")
+            self.result()
         try:
             self._conn.send((self._next_slot, rows))
         except (BrokenPipeError, OSError):
