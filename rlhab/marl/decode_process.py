@@ -126,7 +126,7 @@ class DecodeProcess:
         self._pending, self._next_slot = self._next_slot, 1 - self._next_slot
 
     def result(self) -> tuple[np.ndarray, ...]:
-        """The submitted batch's arrays, read-only views of its slot, valid until the submit after next."""
+        """The submitted batch's arrays: views of its slot (no copy), valid until the submit after next."""
         if self._pending is None:
             raise RuntimeError("DecodeProcess: nothing submitted")
         slot, self._pending = self._pending, None
