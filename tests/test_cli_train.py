@@ -129,13 +129,41 @@ def _straight(tmp_path: Path, winds6) -> dict:
         torch.set_num_threads(n)
 
 
+def _children(pid: int) -> set[int]:
+    """Processes whose parent is `pid` (from /proc)."""
+    found = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # gone meanwhile
+            continue
+        if int(fields[1]) == pid:
+            found.add(int(stat.parent.name))
+    return found
+
+
+def _running(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
 @pytest.mark.slow
 def test_a_run_killed_with_sigkill_resumes_to_the_same_networks(embedded_home, winds6, tmp_path):
     out = tmp_path / "run"
     proc = _spawn(embedded_home, out)
     _wait_for(out / "checkpoints" / "last.pt", proc)
+    t0 = time.monotonic()
+    while not (helpers := _children(proc.pid)):  # the replay-decoding helper, forked at the first update
+        assert proc.poll() is None and time.monotonic() - t0 < 60
+        time.sleep(0.01)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
+    t0 = time.monotonic()  # the helper reads the dead trainer's pipe as end-of-file and exits: no orphan
+    while any(_running(h) for h in helpers):
+        assert time.monotonic() - t0 < 10, f"decoding helper {helpers} outlived its killed trainer"
+        time.sleep(0.05)
     killed_at = load_checkpoint(out / "checkpoints" / "last.pt")["counters"]["env_steps"]
     assert 0 < killed_at < 4000
     proc = subprocess.run([RLHAB, "train", "--resume", str(out), "--threads", "1"],
