@@ -112,7 +112,7 @@ def bench_train(min_seconds: float = 10.0, repeats: int = 1) -> dict:
             out["train_hidden_sizes"] = "x".join(map(str, cfg.hidden_sizes))
             out["train_bytes_per_transition"] = tr.replay.bytes_per_transition()
             out["train_torch_threads"] = torch.get_num_threads()
-            out["train_decode_overlap"] = tr.overlap  # as `rlhab train` runs: "process" where a fork is safe
+            out["train_decode_overlap"] = tr.decoding.mode  # as `rlhab train` runs: "process" where a fork is safe
     eleven = ReplayBuffer(1, coverage_replay_fields(11), 11).bytes_per_transition()
     out["train_bytes_per_transition_11_agents"] = eleven
     out["train_replay_1e6_11_agents_mb"] = eleven * 1e6 / 2**20

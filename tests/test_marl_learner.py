@@ -200,6 +200,20 @@ def test_a_helper_process_that_dies_is_one_clear_error(winds6):
     tr.close()
 
 
+def test_a_helper_that_cannot_be_forked_leaves_decoding_to_a_thread_with_the_same_numbers(winds6, monkeypatch):
+    import multiprocessing.context
+
+    def no_fork(self):
+        raise BlockingIOError(11, "Resource temporarily unavailable")  # what fork(2) gives at the process limit
+
+    monkeypatch.setattr(multiprocessing.context.ForkProcess, "start", no_fork)
+    l0, w0, n0 = _losses_and_weights(_coverage_trainer(winds6, "none"))
+    tr = _coverage_trainer(winds6, "process")
+    l1, w1, n1 = _losses_and_weights(tr)
+    assert tr.decoding.mode == "thread" and tr.decoding._helper is None
+    assert (n1, l1) == (n0, l0) and all(torch.equal(a, b) for a, b in zip(w0, w1))
+
+
 def test_updates_interrupted_mid_way_leave_the_helper_usable(winds6):
     """Ctrl-C inside an update leaves the helper's next batch unread: the next updates drop it
     and go on, on the numbers of a trainer that decodes in line from the same state."""

@@ -109,8 +109,13 @@ class DecodeProcess:
         ctx = mp.get_context("fork")
         self._conn, child = ctx.Pipe(duplex=True)
         self._proc = ctx.Process(target=_serve, args=(child, self._conn, decode, self._slots), name="rlhab-decode", daemon=True)
-        self._proc.start()
-        child.close()
+        try:
+            self._proc.start()
+        except OSError:
+            self._conn.close()
+            raise
+        finally:
+            child.close()
         self._pending: int | None = None
         self._next_slot = 0
 
@@ -181,7 +186,11 @@ class Decoding:
         first = 0
         if self.mode == "process" and self._helper is None:  # the first batch sizes the helper's slots
             decoded = self.decode(chunks[0])
-            self._helper, first = DecodeProcess(self.decode, decoded), 1
+            try:
+                self._helper = DecodeProcess(self.decode, decoded)
+            except OSError:  # no fork or shared memory to be had (process or memory limits): same numbers
+                self.mode = "thread"
+            first = 1
             yield chunks[0], decoded
         if first == len(chunks):
             return
