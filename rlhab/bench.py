@@ -74,12 +74,13 @@ def bench_sim(batch_sizes=(16, 64, 256, 1024), min_seconds: float = 1.0, repeats
     return out
 
 
-def bench_train(min_seconds: float = 10.0, repeats: int = 1) -> dict:
+def bench_train(min_seconds: float = 10.0, repeats: int = 1, warmup_updates: int = 1000) -> dict:
     """QMIX training on six_agents.yaml's own settings (its decision interval, batch, networks and
     updates per env step): env-steps/s and updates/s including everything, the full update alone
     (sampling, decoding, TD step: `train_full_updates_per_s`) against a naive bare update of the
     same networks timed in the same run, replay bytes per transition; also the paper's 4 x 256
-    agent network at the same ratio."""
+    agent network at the same ratio. Timed after `warmup_updates` updates, where a training spends
+    its time: the first thousand run on a small replay and with Adam's moments not yet settled."""
 
     profile, winds, sim, _ = _setup()
     out: dict = {}
@@ -89,6 +90,8 @@ def bench_train(min_seconds: float = 10.0, repeats: int = 1) -> dict:
         for _ in range(repeats):
             tr = Trainer(cfg, CoverageVecEnv(sim, cfg.num_envs, 0, cfg.decision_interval_steps), overlap=default_mode())
             for _ in range(2):  # replay past a batch, first updates done
+                tr.iterate()
+            while tr.learner.updates < warmup_updates:
                 tr.iterate()
             in_updates = _time_updates(tr)
             n0, u0, t0 = tr.env_steps, tr.learner.updates, time.perf_counter()
@@ -113,6 +116,8 @@ def bench_train(min_seconds: float = 10.0, repeats: int = 1) -> dict:
             out["train_bytes_per_transition"] = tr.replay.bytes_per_transition()
             out["train_torch_threads"] = torch.get_num_threads()
             out["train_decode_overlap"] = tr.decoding.mode  # as `rlhab train` runs: "process" where a fork is safe
+            out["train_target_ahead"] = tr.ahead is not None and tr.decoding.mode == "process"  # the helper's target half
+            out["train_warmup_updates"] = warmup_updates
     eleven = ReplayBuffer(1, coverage_replay_fields(11), 11).bytes_per_transition()
     out["train_bytes_per_transition_11_agents"] = eleven
     out["train_replay_1e6_11_agents_mb"] = eleven * 1e6 / 2**20
@@ -266,5 +271,7 @@ def run_benchmarks(names: list[str] | None = None, quick: bool = False, threads:
 
             raise RlhabError(f"names {name}: unknown benchmark (allowed: {', '.join(BENCHMARKS)})", param="names")
         kwargs = {"min_seconds": 0.2, "repeats": 1} if quick else {}
+        if quick and name == "train":
+            kwargs["warmup_updates"] = 0
         result.update(BENCHMARKS[name](**kwargs))
     return result

@@ -201,3 +201,6 @@ def test_bench_train_reports_rate_updates_and_replay_bytes(embedded_home):
     assert figures["train_bare_updates_per_s"] > 0 and figures["train_full_updates_per_s"] > 0
     assert figures["train_decision_interval_steps"] == 10  # the profile's own settings
     assert figures["torch_threads"] == 1
+    # on one thread the decoding helper also computes the target networks' half of each TD target
+    assert figures["train_target_ahead"] == (figures["train_decode_overlap"] == "process")
+    assert figures["train_warmup_updates"] == 0  # --quick times from the first updates

@@ -154,19 +154,55 @@ def _losses_and_weights(tr: Trainer, iterations: int = 12):
     return losses, [p.detach().clone() for p in tr.learner.params], tr.learner.updates
 
 
-def test_decoding_the_next_batch_in_a_thread_or_a_helper_process_changes_no_number(winds6):
+@pytest.fixture
+def one_thread():
+    """torch on one thread, as `rlhab train` runs it (the helper computes target halves only then)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def _count_ahead(tr: Trainer) -> list[bool]:
+    """Record, per update, whether it used a target half computed ahead by the helper."""
+    learn, used = tr.learner.learn, []
+
+    def counted(batch, ahead=None):
+        used.append(ahead is not None)
+        return learn(batch, ahead)
+
+    tr.learner.learn = counted
+    return used
+
+
+def test_decoding_the_next_batch_in_a_thread_or_a_helper_process_changes_no_number(winds6, one_thread):
     """The overlap of decoding with the update is a speed setting only: the same losses in the
     same order, the same weights, bit for bit, whether the trainer decodes, a second thread does,
-    or the forked helper process (`rlhab train`'s default here) does."""
+    or the forked helper process (`rlhab train`'s default here) does, which also computes the
+    target networks' half of each TD target ahead: across target copies every 3 updates, each
+    batch whose half predates a copy computed again in line."""
     l0, w0, n0 = _losses_and_weights(_coverage_trainer(winds6, "none"))
     assert n0 > 10
     for overlap in ("thread", "process", True):
-        l1, w1, n1 = _losses_and_weights(_coverage_trainer(winds6, overlap))
+        tr = _coverage_trainer(winds6, overlap)
+        used = _count_ahead(tr)
+        l1, w1, n1 = _losses_and_weights(tr)
         assert (n1, l1) == (n0, l0), overlap
         assert all(torch.equal(a, b) for a, b in zip(w0, w1)), overlap
+        if overlap == "process":  # two in three batches keep their half; without a refresh after a copy, none would
+            assert 0.5 < sum(used) / len(used) < 0.8 and not all(used), used
+        else:
+            assert not any(used)
 
 
-def test_the_helper_process_decodes_every_team_size_of_a_set_training(winds6):
+def test_soft_target_updates_or_two_threads_compute_the_target_half_in_the_update(winds6, one_thread):
+    tr = _coverage_trainer(winds6, "process", tau=0.01)
+    assert tr.ahead is None and tr.decoding.helper is None
+    torch.set_num_threads(2)  # a forked child must not start OpenMP threads
+    assert _coverage_trainer(winds6, "process").ahead is None
+
+
+def test_the_helper_process_decodes_every_team_size_of_a_set_training(winds6, one_thread):
     """A set training's replay holds team sizes the helper's fork never stepped: it builds their
     observers itself, and the numbers are still the trainer's own."""
     from rlhab.marl.set_vec import SetCoverageVecEnv
@@ -182,7 +218,9 @@ def test_the_helper_process_decodes_every_team_size_of_a_set_training(winds6):
     while tr.decoding._helper is None:
         tr.iterate()
     sizes_at_fork = set(tr.venv.teams)
+    used = _count_ahead(tr)
     losses, weights, updates = _losses_and_weights(tr, 120 - tr.env_steps // 8)
+    assert all(used)  # the set networks' target half, computed ahead (no target copy in these updates)
     assert set(tr.venv.teams) > sizes_at_fork  # later episodes brought sizes the fork never had
     assert updates == reference[2] > 50 and tr.recent_losses == [] and reference[0][-len(losses):] == losses
     assert all(torch.equal(a, b) for a, b in zip(reference[1], weights))
@@ -200,7 +238,7 @@ def test_a_helper_process_that_dies_is_one_clear_error(winds6):
     tr.close()
 
 
-def test_a_helper_that_cannot_be_forked_leaves_decoding_to_a_thread_with_the_same_numbers(winds6, monkeypatch):
+def test_a_helper_that_cannot_be_forked_leaves_decoding_to_a_thread_with_the_same_numbers(winds6, monkeypatch, one_thread):
     import multiprocessing.context
 
     def no_fork(self):
@@ -214,7 +252,7 @@ def test_a_helper_that_cannot_be_forked_leaves_decoding_to_a_thread_with_the_sam
     assert (n1, l1) == (n0, l0) and all(torch.equal(a, b) for a, b in zip(w0, w1))
 
 
-def test_updates_interrupted_mid_way_leave_the_helper_usable(winds6):
+def test_updates_interrupted_mid_way_leave_the_helper_usable(winds6, one_thread):
     """Ctrl-C inside an update leaves the helper's next batch unread: the next updates drop it
     and go on, on the numbers of a trainer that decodes in line from the same state."""
     tr, ref = _coverage_trainer(winds6, "process"), _coverage_trainer(winds6, "none")
@@ -223,11 +261,11 @@ def test_updates_interrupted_mid_way_leave_the_helper_usable(winds6):
         ref.iterate()
     learn, calls = tr.learner.learn, []
 
-    def interrupted(batch):
+    def interrupted(*args):
         calls.append(1)
         if len(calls) == 2:
             raise KeyboardInterrupt
-        return learn(batch)
+        return learn(*args)
 
     tr.learner.learn = interrupted
     with pytest.raises(KeyboardInterrupt):

@@ -60,6 +60,9 @@ def _serve(conn, theirs, decode: Decode, slots: list[memoryview]) -> None:
             break
         if msg is None:
             break
+        if msg[0] == "load":  # new state for the work (`AheadTargets.load`); no reply
+            decode.load(msg[1])
+            continue
         slot, rows = msg
         try:
             reply = ("ok", _write(decode(rows), slots[slot]))
@@ -130,6 +133,13 @@ class DecodeProcess:
             raise self._gone() from None
         self._pending, self._next_slot = self._next_slot, 1 - self._next_slot
 
+    def load(self, payload) -> None:
+        """Hand the helper's work new state (`decode.load(payload)` there), after the jobs already sent."""
+        try:
+            self._conn.send(("load", payload))
+        except (BrokenPipeError, OSError):
+            raise self._gone() from None
+
     def result(self) -> tuple[np.ndarray, ...]:
         """The submitted batch's arrays: views of its slot (no copy), valid until the submit after next."""
         if self._pending is None:
@@ -169,12 +179,16 @@ class DecodeProcess:
 class Decoding:
     """A trainer's replay decoding in one of `MODES`: "none" (in line), "thread" (a second thread
     decodes batch k + 1 while update k runs; the GIL limits it) or "process" (`DecodeProcess`).
-    `each(chunks)` yields (rows, decoded) in order; every mode yields the same numbers."""
+    `each(chunks)` yields (rows, decoded) in order; every mode yields the same numbers.
 
-    def __init__(self, decode: Decode, mode: str):
+    `helper` is what the helper process runs instead of `decode`: its arrays begin with decode's
+    and may add more (`rlhab.marl.targets.AheadTargets`); it has `forked()`, and `refresh()`,
+    whose non-None answers reach the helper's copy as `load(payload)` before the next batch."""
+
+    def __init__(self, decode: Decode, mode: str, helper=None):
         if mode not in MODES:
             raise RlhabError(f"overlap {mode!r}: not allowed (allowed: {', '.join(MODES)})")
-        self.decode, self.mode = decode, mode
+        self.decode, self.mode, self.helper = decode, mode, helper
         self._pool: ThreadPoolExecutor | None = None
         self._helper: DecodeProcess | None = None
 
@@ -184,25 +198,35 @@ class Decoding:
                 yield rows, self.decode(rows)
             return
         first = 0
+        work = self.helper or self.decode
         if self.mode == "process" and self._helper is None:  # the first batch sizes the helper's slots
-            decoded = self.decode(chunks[0])
+            decoded = work(chunks[0])
             try:
-                self._helper = DecodeProcess(self.decode, decoded)
+                self._helper = DecodeProcess(work, decoded)
             except OSError:  # no fork or shared memory to be had (process or memory limits): same numbers
                 self.mode = "thread"
+            else:
+                if self.helper is not None:
+                    self.helper.forked()
             first = 1
             yield chunks[0], decoded
         if first == len(chunks):
             return
         if self.mode == "thread" and self._pool is None:
             self._pool = ThreadPoolExecutor(1, thread_name_prefix="rlhab-decode")
-        submit = self._helper.submit if self.mode == "process" else lambda rows: self._pool.submit(self.decode, rows)
+        submit = self._submit if self.mode == "process" else lambda rows: self._pool.submit(self.decode, rows)
         ahead = submit(chunks[first])
         for k in range(first, len(chunks)):
             decoded = self._helper.result() if self.mode == "process" else ahead.result()
             if k + 1 < len(chunks):
                 ahead = submit(chunks[k + 1])
             yield chunks[k], decoded
+
+    def _submit(self, rows: dict[str, np.ndarray]) -> None:
+        payload = self.helper.refresh() if self.helper is not None else None
+        if payload is not None:
+            self._helper.load(payload)
+        self._helper.submit(rows)
 
     def close(self) -> None:
         """Stop the helper process or thread; a later `each` starts a new one."""

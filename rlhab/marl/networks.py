@@ -69,23 +69,42 @@ class QMixer(nn.Module):
 
     def forward(self, q: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         """q [B, N], state [B, S] -> Q_tot [B, 1]."""
-        B, H, E = q.shape[0], self.hypernet_dim, self.embed_dim
+        return self.mix(q, self.hyper(state))
+
+    def hyper(self, state: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """The state's half of the mixing, (|W1| [B, N, E], b1 [B, 1, E], |w2| [B, E, 1], V [B, 1, 1]):
+        the target mixer's can be computed ahead of its batch's update (`rlhab.marl.ahead`)."""
+        B, H, E = state.shape[0], self.hypernet_dim, self.embed_dim
         h = self.state_in(state)
         h_w1, h_w2, h_v = torch.relu(h[:, : 2 * H + E]).split([H, H, E], dim=1)  # one relu for the three
         b1 = h[:, 2 * H + E :].view(B, 1, E)
         w1 = torch.abs(self.w1_out(h_w1)).view(B, self.n_agents, E)
-        hidden = nn.functional.elu(torch.bmm(q.view(B, 1, self.n_agents), w1) + b1)  # [B, 1, E]
         w2 = torch.abs(self.w2_out(h_w2)).view(B, E, 1)
-        return (torch.bmm(hidden, w2) + self.v_out(h_v).view(B, 1, 1)).view(B, 1)
+        return w1, b1, w2, self.v_out(h_v).view(B, 1, 1)
+
+    def mix(self, q: torch.Tensor, terms: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        """Q_tot [B, 1] from q [B, N] and `hyper`'s terms."""
+        w1, b1, w2, v = terms
+        B = q.shape[0]
+        hidden = nn.functional.elu(torch.bmm(q.view(B, 1, self.n_agents), w1) + b1)  # [B, 1, E]
+        return (torch.bmm(hidden, w2) + v).view(B, 1)
 
 
 class VDNMixer(nn.Module):
+    """Every mixer splits as forward(q, s) = mix(q, hyper(s)) (see `QMixer.hyper`); here s plays no part."""
+
     def forward(self, q: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        return self.mix(q, self.hyper(state))
+
+    def hyper(self, state: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        return ()
+
+    def mix(self, q: torch.Tensor, terms: tuple[torch.Tensor, ...]) -> torch.Tensor:
         return q.sum(dim=1, keepdim=True)
 
 
-class NoMixer(nn.Module):
-    def forward(self, q: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+class NoMixer(VDNMixer):
+    def mix(self, q: torch.Tensor, terms: tuple[torch.Tensor, ...]) -> torch.Tensor:
         return q
 
 

@@ -11,8 +11,9 @@ One iteration of the loop:
   3. `updates_per_env_step` gradient updates are credited per environment step taken (fractions
      carry over), so the learning per environment step does not change with the number of
      parallel episodes or the decision interval. A helper process (or a second thread) decodes
-     each update's batch from replay while the previous update runs (`Trainer(overlap=...)`):
-     results are identical.
+     each update's batch from replay while the previous update runs (`Trainer(overlap=...)`);
+     the process also computes the target networks' half of the batch's TD target
+     (`rlhab.marl.targets`): results are identical.
 
 An update samples B transitions and minimises (Q_tot(s, a) - y)^2 with the double-Q target
 
@@ -41,9 +42,11 @@ from torch import nn
 
 from rlhab.errors import RlhabError
 from rlhab.marl.decode_process import Decoding
+from rlhab.marl.numerics import flush_denormals
 from rlhab.marl.set_networks import build_networks
 from rlhab.marl.replay import ReplayBuffer
 from rlhab.marl.schedules import linear_epsilon, linear_lr
+from rlhab.marl.targets import AheadTargets, ahead_targets, double_q_targets
 from rlhab.marl.vec import VecEnv
 from rlhab.profile import QMIXSection, Seed
 
@@ -109,28 +112,6 @@ def set_torch_threads(threads: int | None = None) -> int:
 
 
 # ---------------------------------------------------------------------------------------------
-def double_q_targets(
-    agent: Callable[[torch.Tensor], torch.Tensor],
-    target_agent: Callable[[torch.Tensor], torch.Tensor],
-    target_mixer: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
-    next_obs: torch.Tensor,
-    next_state: torch.Tensor,
-    reward: torch.Tensor,
-    terminated: torch.Tensor,
-    gamma: float,
-) -> torch.Tensor:
-    """y [B, K] = r + gamma (1 - terminated) mix'(Q'_i(o'_i, argmax_a Q_i(o'_i, a)), s').
-
-    next_obs [B, N, D], next_state [B, S], reward and terminated [B]. Truncated transitions
-    carry terminated = 0: they bootstrap.
-    """
-    with torch.no_grad():
-        a_star = agent(next_obs).argmax(dim=-1, keepdim=True)  # [B, N, 1] from the online net
-        q_next = target_agent(next_obs).gather(-1, a_star).squeeze(-1)  # [B, N] valued by the target
-        q_tot_next = target_mixer(q_next, next_state)  # [B, K]
-        return reward[:, None] + gamma * (1.0 - terminated.float())[:, None] * q_tot_next
-
-
 class Batch(NamedTuple):
     """One update's inputs (see `QLearner.prepare`)."""
 
@@ -187,18 +168,23 @@ class QLearner:
         """One TD step on a batch (tensors on the device); returns (loss, mean Q_tot)."""
         return self.learn(self.prepare(obs, state, action, reward, next_obs, next_state, terminated))
 
-    def learn(self, b: Batch) -> tuple[float, float]:
-        """One TD step on a prepared batch; returns (loss, mean Q_tot)."""
+    def learn(self, b: Batch, ahead: tuple | None = None) -> tuple[float, float]:
+        """One TD step on a prepared batch; returns (loss, mean Q_tot). `ahead`: the target half of
+        its TD target computed ahead (`rlhab.marl.targets`), the same numbers."""
         cfg = self.cfg
-        y = double_q_targets(self.agent.net, self.target_agent.net, self.target_mixer, b.x_next, b.next_state,
-                             b.reward, b.terminated, cfg.gamma)  # fmt: skip
+        if ahead is None:
+            y = double_q_targets(self.agent.net, self.target_agent.net, self.target_mixer, b.x_next, b.next_state,
+                                 b.reward, b.terminated, cfg.gamma)  # fmt: skip
+        else:
+            y = ahead_targets(self.agent.net, self.target_mixer, b.x_next, *ahead, b.reward, b.terminated, cfg.gamma)
         q_taken = self.agent.net(b.x).gather(-1, b.action).squeeze(-1)  # [B, N]
         q_tot = self.mixer(q_taken, b.state)  # [B, K]
         loss = nn.functional.mse_loss(q_tot, y)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         nn.utils.clip_grad_norm_(self.params, cfg.grad_clip)
-        self.optimizer.step()
+        with flush_denormals(self.device):  # Adam's stuck subnormal moments: 6x slower steps otherwise
+            self.optimizer.step()
         self.updates += 1
         if cfg.tau > 0:
             with torch.no_grad():
@@ -248,8 +234,10 @@ class Trainer:
         self.cfg, self.venv = cfg, venv
         # decode the next batch during an update: in a helper "process", a "thread", or "none" (same results)
         self.overlap = {True: "thread", False: "none"}.get(overlap, overlap)
-        self.decoding = Decoding(venv.decode, self.overlap)
         self.learner = QLearner(cfg, venv.n_agents, venv.obs_size, venv.state_size, venv.n_actions)
+        # the helper process also computes the target networks' half of each batch's TD target
+        self.ahead = AheadTargets(venv.decode, self.learner) if AheadTargets.eligible(self.learner) else None
+        self.decoding = Decoding(venv.decode, self.overlap, helper=self.ahead)
         self.replay = ReplayBuffer(cfg.buffer_size, venv.replay_fields, venv.n_agents)
         self.act_rng, self.sample_rng = _rng(cfg.seed, 1), _rng(cfg.seed, 2)
         self.env_steps = 0
@@ -291,12 +279,14 @@ class Trainer:
         B, rows = self.cfg.batch_size, self.replay.sample(n * self.cfg.batch_size, self.sample_rng)
         chunks = [{name: a[k * B : (k + 1) * B] for name, a in rows.items()} for k in range(n)]
         for chunk, decoded in self.decoding.each(chunks):
-            self.recent_losses.append(self.learner.learn(self._batch(chunk, decoded)))
+            self.recent_losses.append(self.learner.learn(*self._batch(chunk, decoded)))
 
-    def _batch(self, rows: dict[str, np.ndarray], decoded: tuple[np.ndarray, ...]) -> Batch:
-        obs, state, next_obs, next_state = decoded
+    def _batch(self, rows: dict[str, np.ndarray], decoded: tuple[np.ndarray, ...]) -> tuple[Batch, tuple | None]:
+        """The update's Batch, and the target half of its TD target where the helper computed it."""
         t = lambda a: torch.as_tensor(np.ascontiguousarray(a), device=self.learner.device)  # noqa: E731
-        return self.learner.prepare(t(obs), t(state), t(rows["action"]), t(rows["reward"]), t(next_obs), t(next_state), t(rows["terminated"]))
+        (obs, state, next_obs, next_state), ahead = self.ahead.split(decoded, t) if self.ahead else (decoded[:4], None)
+        batch = self.learner.prepare(t(obs), t(state), t(rows["action"]), t(rows["reward"]), t(next_obs), t(next_state), t(rows["terminated"]))
+        return batch, ahead
 
     def close(self) -> None:
         """Stop the decoding helper (process or thread); a later update starts a new one."""
@@ -335,6 +325,7 @@ class Trainer:
                 "checkpoint: made for {n_agents} agents, observations of {obs_size} and a state of {state_size} values; ".format_map(theirs)
                 + "this run's profile.yaml gives {n_agents}, {obs_size} and {state_size}".format_map(mine)
             )
+        self.decoding.close()  # a helper holds target networks of the state being replaced
         self.learner.load_state_dict(sd["learner"])
         c = sd["counters"]
         self.env_steps, self.episodes = int(c["env_steps"]), int(c["episodes"])

@@ -87,12 +87,20 @@ class SetQMixer(nn.Module):
 
     def forward(self, q: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         """q [B, M], state [B, M (1 + own) + 4] -> Q_tot [B, 1]."""
+        return self.mix(q, self.hyper(state))
+
+    def hyper(self, state: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """The state's half (mask, |W1|, b1, |w2|, V), as `QMixer.hyper`."""
         feats, mask, glob = _state_blocks(state, self.block)
         phi = self.phi(feats)  # [B, M, H]
         g = self.team(torch.cat([_masked_pool(phi, mask), glob], dim=-1))  # [B, H]
         w1 = torch.abs(self.w1(torch.cat([phi, g[:, None].expand_as(phi)], dim=-1)))  # [B, M, E]
-        hidden = nn.functional.elu(torch.einsum("bm,bme->be", q * mask[..., 0], w1) + self.b1(g))
-        return (hidden * torch.abs(self.w2(g))).sum(dim=-1, keepdim=True) + self.v(g)
+        return mask, w1, self.b1(g), torch.abs(self.w2(g)), self.v(g)
+
+    def mix(self, q: torch.Tensor, terms: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        mask, w1, b1, w2, v = terms
+        hidden = nn.functional.elu(torch.einsum("bm,bme->be", q * mask[..., 0], w1) + b1)
+        return (hidden * w2).sum(dim=-1, keepdim=True) + v
 
 
 class SetVDNMixer(nn.Module):
@@ -101,12 +109,18 @@ class SetVDNMixer(nn.Module):
         self.block = 1 + own_size
 
     def forward(self, q: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-        return (q * _state_blocks(state, self.block)[1][..., 0]).sum(dim=1, keepdim=True)
+        return self.mix(q, self.hyper(state))
+
+    def hyper(self, state: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        return (_state_blocks(state, self.block)[1][..., 0],)  # the mask of balloons present
+
+    def mix(self, q: torch.Tensor, terms: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        return (q * terms[0]).sum(dim=1, keepdim=True)
 
 
 class SetNoMixer(SetVDNMixer):
-    def forward(self, q: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-        return q * _state_blocks(state, self.block)[1][..., 0]
+    def mix(self, q: torch.Tensor, terms: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        return q * terms[0]
 
 
 def set_own_size(obs_size: int, n_agents: int) -> int:

@@ -1,0 +1,116 @@
+"""TD targets: the double-Q target, and its target-network half computed ahead of the update.
+
+With hard target copies (`qmix.tau: 0`) the target networks stay fixed for
+`target_update_interval` updates. So the target half of batch k + 1's TD target does not depend
+on update k:
+  - Q'_i(o'_i, a) for every action a (the target agent network);
+  - the target mixer's state terms, `hyper(s')` (its hypernetworks: the 706 -> 256 layer is the
+    mixer's largest).
+The replay-decoding helper process (`rlhab.marl.decode_process`) computes it with the batch's
+decoding while update k runs (`AheadTargets`). What stays in the update is the online argmax over
+o' (it needs update k's weights), one gather and the mixing of N values (`ahead_targets`).
+
+The helper holds its own copy of the target networks, forked with the learner and refreshed after
+every copy. Each result carries its version (the number of copies so far, updates //
+target_update_interval); one made before the latest copy is dropped and computed in line. The
+same operations on the same inputs on one thread: bit-identical to computing it in the update.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+import torch
+
+Decode = Callable[[dict[str, np.ndarray]], tuple[np.ndarray, ...]]
+
+
+def bootstrap(reward: torch.Tensor, terminated: torch.Tensor, gamma: float, q_tot_next: torch.Tensor) -> torch.Tensor:
+    """y [B, K] = r + gamma (1 - terminated) Q_tot'(s', a*): truncated transitions (terminated = 0) bootstrap."""
+    return reward[:, None] + gamma * (1.0 - terminated.float())[:, None] * q_tot_next
+
+
+def double_q_targets(
+    agent: Callable[[torch.Tensor], torch.Tensor],
+    target_agent: Callable[[torch.Tensor], torch.Tensor],
+    target_mixer: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+    next_obs: torch.Tensor,
+    next_state: torch.Tensor,
+    reward: torch.Tensor,
+    terminated: torch.Tensor,
+    gamma: float,
+) -> torch.Tensor:
+    """y [B, K] = r + gamma (1 - terminated) mix'(Q'_i(o'_i, argmax_a Q_i(o'_i, a)), s').
+
+    next_obs [B, N, D], next_state [B, S], reward and terminated [B].
+    """
+    with torch.no_grad():
+        a_star = agent(next_obs).argmax(dim=-1, keepdim=True)  # [B, N, 1] from the online net
+        q_next = target_agent(next_obs).gather(-1, a_star).squeeze(-1)  # [B, N] valued by the target
+        return bootstrap(reward, terminated, gamma, target_mixer(q_next, next_state))
+
+
+def ahead_targets(agent, target_mixer, x_next, q_all_next, hyper_next, reward, terminated, gamma) -> torch.Tensor:
+    """`double_q_targets` from the target half computed ahead: Q' [B, N, A] for every action and
+    the target mixer's `hyper(s')`; the same operations, in the same order, on the same values."""
+    with torch.no_grad():
+        a_star = agent(x_next).argmax(dim=-1, keepdim=True)
+        q_next = q_all_next.gather(-1, a_star).squeeze(-1)
+        return bootstrap(reward, terminated, gamma, target_mixer.mix(q_next, hyper_next))
+
+
+class AheadTargets:
+    """The helper's work: `decode(rows)` and the target half of the batch's TD target.
+
+    Returns the decoded arrays, then [version], Q' [B, N, A] and the `hyper(s')` terms.
+    `load` (in the helper) takes a new copy of the target networks. `refresh` (in the trainer)
+    gives one when the learner has made a copy the helper lacks.
+    """
+
+    def __init__(self, decode: Decode, learner):
+        self.decode, self.learner = decode, learner
+        self.version: int | None = None  # in the helper after a `load`; None: the learner's own
+        self.sent: int | None = None  # in the trainer: the version the helper holds
+
+    @staticmethod
+    def eligible(learner) -> bool:
+        """Hard target copies, CPU, one torch thread (a forked child must not start OpenMP threads)."""
+        return learner.cfg.tau == 0 and learner.device.type == "cpu" and torch.get_num_threads() == 1
+
+    def live_version(self) -> int:
+        return self.learner.updates // self.learner.cfg.target_update_interval
+
+    def __call__(self, rows: dict[str, np.ndarray]) -> tuple[np.ndarray, ...]:
+        decoded = self.decode(rows)
+        version = self.live_version() if self.version is None else self.version
+        tgt_agent, tgt_mixer = self.learner.target_agent, self.learner.target_mixer
+        with torch.no_grad():
+            q_all = tgt_agent.net(tgt_agent.inputs(torch.as_tensor(decoded[2])))
+            hyper = tgt_mixer.hyper(torch.as_tensor(decoded[3]))
+        return (*decoded, np.array([version], dtype=np.int64), q_all.numpy(), *(h.numpy() for h in hyper))
+
+    def forked(self) -> None:
+        """The helper was just forked: it holds the learner's current copy."""
+        self.sent = self.live_version()
+
+    def refresh(self):
+        """(version, target agent weights, target mixer weights) as numpy, if the helper lacks them."""
+        live = self.live_version()
+        if self.sent == live:
+            return None
+        self.sent = live
+        weights = lambda net: {k: v.detach().cpu().numpy().copy() for k, v in net.state_dict().items()}  # noqa: E731
+        return live, weights(self.learner.target_agent), weights(self.learner.target_mixer)
+
+    def load(self, payload) -> None:
+        version, agent_sd, mixer_sd = payload
+        self.learner.target_agent.load_state_dict({k: torch.from_numpy(v) for k, v in agent_sd.items()})
+        self.learner.target_mixer.load_state_dict({k: torch.from_numpy(v) for k, v in mixer_sd.items()})
+        self.version = version
+
+    def split(self, decoded: tuple[np.ndarray, ...], to_tensor):
+        """(the four decoded arrays, (Q', hyper) as tensors or None where the result is stale or absent)."""
+        if len(decoded) <= 4 or int(decoded[4][0]) != self.live_version():
+            return decoded[:4], None
+        return decoded[:4], (to_tensor(decoded[5]), tuple(to_tensor(h) for h in decoded[6:]))
