@@ -23,7 +23,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-Decode = Callable[[dict[str, np.ndarray]], tuple[np.ndarray, ...]]
+from rlhab.marl.decode_process import Decode
 
 
 def bootstrap(reward: torch.Tensor, terminated: torch.Tensor, gamma: float, q_tot_next: torch.Tensor) -> torch.Tensor:
@@ -46,18 +46,22 @@ def double_q_targets(
     next_obs [B, N, D], next_state [B, S], reward and terminated [B].
     """
     with torch.no_grad():
-        a_star = agent(next_obs).argmax(dim=-1, keepdim=True)  # [B, N, 1] from the online net
-        q_next = target_agent(next_obs).gather(-1, a_star).squeeze(-1)  # [B, N] valued by the target
+        q_next = _valued_at_online_argmax(agent, next_obs, target_agent(next_obs))
         return bootstrap(reward, terminated, gamma, target_mixer(q_next, next_state))
 
 
 def ahead_targets(agent, target_mixer, x_next, q_all_next, hyper_next, reward, terminated, gamma) -> torch.Tensor:
     """`double_q_targets` from the target half computed ahead: Q' [B, N, A] for every action and
-    the target mixer's `hyper(s')`; the same operations, in the same order, on the same values."""
+    the target mixer's `hyper(s')`; the same operations on the same values."""
     with torch.no_grad():
-        a_star = agent(x_next).argmax(dim=-1, keepdim=True)
-        q_next = q_all_next.gather(-1, a_star).squeeze(-1)
+        q_next = _valued_at_online_argmax(agent, x_next, q_all_next)
         return bootstrap(reward, terminated, gamma, target_mixer.mix(q_next, hyper_next))
+
+
+def _valued_at_online_argmax(agent, next_obs: torch.Tensor, q_target_all: torch.Tensor) -> torch.Tensor:
+    """[B, N]: each agent's target Q' at the action its online network ranks first at t + 1."""
+    a_star = agent(next_obs).argmax(dim=-1, keepdim=True)  # [B, N, 1]
+    return q_target_all.gather(-1, a_star).squeeze(-1)
 
 
 class AheadTargets:
