@@ -189,6 +189,19 @@ def test_a_refused_part_is_halved_until_the_cds_takes_it_and_the_limit_is_kept(c
     assert era5.plan_era5("sw-us", 7, [2023], area=(37, -109, 33, -104), hours=(0, 6, 12, 18), max_fields=6000, home=tmp_path / "rlhab").parts[0].fields == 3472
 
 
+def test_a_rerun_of_a_finished_fetch_to_a_file_sends_nothing(cds, tmp_path):
+    cds.max_fields = 1000  # the first try of the whole month (3,472 fields) is refused, then days 1-16
+    out = tmp_path / "july.nc"
+    assert fetch_cli("--out", str(out)).exit_code == 0
+    sent = (len(cds.executions), len(cds.refused))
+    assert sent == (4, 2)
+    first = out.read_bytes()
+    result = fetch_cli("--out", str(out))
+    assert result.exit_code == 0, result.output
+    assert (len(cds.executions), len(cds.refused)) == sent  # the learned limit splits it alike: every part is cached
+    assert out.read_bytes() == first
+
+
 def test_halving_goes_by_variable_once_a_part_is_one_day(cds, tmp_path):
     cds.max_fields = 60  # a day of all four variables is 112 fields, of two 56, of one 28
     result = fetch_cli()

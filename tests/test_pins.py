@@ -1,9 +1,20 @@
-"""Results reproduce across rlhab versions: small runs pinned against files written by rlhab 0.1.0.
+"""Results reproduce: what is bit-identical on every machine is pinned against golden files; what
+holds only on one machine is checked by doing it twice (docs/reproducibility.md).
 
-The golden files in tests/data/pins/ were produced by the code before the one-source-of-each-fact
-restructuring (commit 6236ed7) with exactly the commands below; a refactor, a speed-up or a new
-feature must leave them byte-identical. Never regenerate them to make this test pass: a change
-that alters them is a change of results and must be announced in CHANGELOG.md.
+1. The simulator, the baseline and a given checkpoint's evaluation: pinned byte for byte. The
+   golden files in tests/data/pins/ were written by rlhab 0.1.0 (before commit 6236ed7) with the
+   commands below; the baseline pin holds on Intel Xeon and AMD EPYC CPUs alike. The checkpoint
+   evaluated (train_run/) is the tiny training below as trained on an AMD EPYC; its evaluation
+   is the one the Intel-trained checkpoint gave.
+2. A training, on one machine with the same versions and thread count: bit-identical, so it is
+   trained twice here and every metric and tensor compared.
+3. A training across CPU families: MKL's matrix products differ between Intel and AMD in the
+   last bits, and training amplifies that until its curves diverge (after about 1,200 steps of
+   the tiny training). What holds is pinned: the first logged update within a relative 1e-6,
+   and the schedule columns exactly.
+
+Never regenerate the golden files to make this test pass: a change that alters them is a change
+of results and must be announced in CHANGELOG.md.
 """
 
 from __future__ import annotations
@@ -48,13 +59,14 @@ def _rlhab(*args: str, home: Path) -> None:
 
 
 def pinned_runs(root: Path, home: Path) -> dict[str, Path]:
-    """The three pinned commands; returns their run folders."""
-    runs = {"baseline": root / "baseline", "train": root / "train", "evaluate": root / "evaluate"}
+    """The pinned commands (the training twice); returns their run folders."""
+    runs = {k: root / k for k in ("baseline", "train", "train_again", "evaluate")}
     _rlhab("baseline", "--profile", "six_agents.yaml", "--episodes", "4", "--set", "episode.steps=240", "--seed", "3",
            "--out", str(runs["baseline"]), home=home)  # fmt: skip
     sets = [a for k, v in TRAIN_SETS.items() for a in ("--set", f"{k}={v}")]
-    _rlhab("train", *sets, "--seed", "0", "--threads", "1", "--out", str(runs["train"]), home=home)
-    _rlhab("evaluate", "--run", str(runs["train"]), "--episodes", "4", "--seed", "3", "--out", str(runs["evaluate"]), home=home)
+    for name in ("train", "train_again"):
+        _rlhab("train", *sets, "--seed", "0", "--threads", "1", "--out", str(runs[name]), home=home)
+    _rlhab("evaluate", "--run", str(PINS / "train_run"), "--episodes", "4", "--seed", "3", "--out", str(runs["evaluate"]), home=home)
     return runs
 
 
@@ -66,7 +78,7 @@ def metrics_without_wall_time(path: Path) -> str:
 
 
 def checkpoint_digest(path: Path) -> str:
-    """sha256 over every tensor of the learner (networks, targets, optimiser), by name, shape and bytes."""
+    """sha256 over every tensor of a checkpoint (learner, optimiser, random states), by name, shape and bytes."""
     import torch
 
     h = hashlib.sha256()
@@ -82,8 +94,14 @@ def checkpoint_digest(path: Path) -> str:
             for i, v in enumerate(value):
                 walk(f"{prefix}[{i}]", v)
 
-    walk("learner", torch.load(path, map_location="cpu", weights_only=True)["learner"])
+    walk("", torch.load(path, map_location="cpu", weights_only=True))
     return h.hexdigest()
+
+
+def metric_rows(path: Path) -> list[dict[str, str]]:
+    lines = path.read_text().splitlines()
+    head = lines[0].split(",")
+    return [dict(zip(head, ln.split(","))) for ln in lines[1:]]
 
 
 @pytest.fixture(scope="module")
@@ -95,11 +113,39 @@ def test_a_small_baseline_run_reproduces_its_pinned_episodes(runs):
     assert (runs["baseline"] / "episodes.csv").read_text() == (PINS / "baseline_episodes.csv").read_text()
 
 
-def test_a_tiny_training_reproduces_its_pinned_metrics_and_weights(runs):
-    assert metrics_without_wall_time(runs["train"] / "metrics.csv") == (PINS / "train_metrics.csv").read_text()
-    digests = {name: checkpoint_digest(runs["train"] / "checkpoints" / f"{name}.pt") for name in ("best", "last")}
-    assert digests == dict(ln.split() for ln in (PINS / "train_weights.sha256").read_text().splitlines())
+def test_a_training_repeats_bit_for_bit_on_one_machine(runs):
+    a, b = runs["train"], runs["train_again"]
+    assert metrics_without_wall_time(a / "metrics.csv") == metrics_without_wall_time(b / "metrics.csv")
+    for name in ("best", "last"):
+        assert checkpoint_digest(a / "checkpoints" / f"{name}.pt") == checkpoint_digest(b / "checkpoints" / f"{name}.pt")
 
 
-def test_a_tiny_evaluate_reproduces_its_pinned_episodes(runs):
+# the schedules are exact everywhere; the first update's loss and Q agree to ~1e-8 across Intel and AMD
+EXACT_COLUMNS = ("env_steps", "episodes", "charts/epsilon")
+FIRST_UPDATE_COLUMNS = ("losses/td_loss", "losses/q_mean")
+FIRST_UPDATE_RTOL = 1e-6
+
+
+def test_a_training_on_any_cpu_matches_its_pin_where_that_holds(runs):
+    got, pinned = metric_rows(runs["train"] / "metrics.csv"), metric_rows(PINS / "train_metrics.csv")
+    assert [[r[c] for c in EXACT_COLUMNS] for r in got] == [[r[c] for c in EXACT_COLUMNS] for r in pinned]
+    for c in FIRST_UPDATE_COLUMNS:
+        assert float(got[0][c]) == pytest.approx(float(pinned[0][c]), rel=FIRST_UPDATE_RTOL), c
+
+
+def test_a_given_checkpoint_evaluates_to_its_pinned_episodes(runs):
     assert (runs["evaluate"] / "episodes.csv").read_text() == (PINS / "evaluate_episodes.csv").read_text()
+
+
+def test_run_json_records_the_machine(runs):
+    import json
+
+    from rlhab.runs.machine import machine_info
+
+    here = machine_info()
+    for name in ("baseline", "train", "evaluate"):
+        block = json.loads((runs[name] / "run.json").read_text())["machine"]
+        assert block["cpu"] == here["cpu"] and block["numpy"] == here["numpy"] and block["arch"] == here["arch"]
+        assert block["torch"].split("+")[0] == here["torch"].split("+")[0]
+    train = json.loads((runs["train"] / "run.json").read_text())["machine"]
+    assert train["threads"] == 1 and train["blas"]  # torch's BLAS and capability, e.g. "mkl, AVX512"

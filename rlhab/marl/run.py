@@ -25,8 +25,8 @@ from rlhab.marl.set_vec import coverage_vec_env
 from rlhab.marl.vec import EVAL_SEED_OFFSET, TRAIN_SEED_OFFSET
 from rlhab.profile import STEPS_MAX, Profile, check_int, check_seed, load_profile
 from rlhab.runs import (
-    TRAIN_KIND, MetricsLog, check_out_dir, checkpoint_path, create_train_folder, folder_lock, open_train_folder, peak_rss_mb, run_header,
-    tb_dir, write_train_meta,
+    TRAIN_KIND, MetricsLog, check_out_dir, checkpoint_path, create_train_folder, folder_lock, open_train_folder, peak_rss_mb, resumed_machines,
+    run_header, tb_dir, write_train_meta,
 )
 from rlhab.sim import Simulator
 from rlhab.store import Store, utc_now
@@ -177,6 +177,8 @@ def _train(run_dir: Path, profile: Profile, cfg: QMIXConfig, ckpt: dict | None, 
         "torch_threads": torch.get_num_threads(),
         "status": "running",
     }
+    if earlier := resumed_machines(meta_prev, meta["machine"]):  # resumed on another machine: its numbers come from both
+        meta["earlier_machines"] = earlier
 
     def write_meta(tr: Trainer, status: str) -> None:
         meta.update(status=status, env_steps=tr.env_steps, episodes=tr.episodes, updates=tr.learner.updates,

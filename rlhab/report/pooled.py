@@ -21,7 +21,7 @@ import numpy as np
 from rlhab.metrics import METRIC_COLUMNS
 from rlhab.report.figures import LEARNING_PANELS, CurveBand, moving_average
 from rlhab.report.labels import METRICS, controller_name
-from rlhab.report.select import Selection, Team
+from rlhab.report.select import MACHINES_NOTE, Selection, Team, machines_note
 from rlhab.report.stats import mean_over_seeds, pooled_difference, seeds_bootstrap_ci, summarize
 from rlhab.report.tables import DisplayTable, bootstrap_seed, metric_values
 
@@ -142,7 +142,9 @@ def pooled_tables(pools_: list[Pool], summary: list[dict], paired: list[dict], r
                         info.show(d["controller_mean"]), info.show(d["reference_mean"]), info.show_diff(d["mean_diff"]),
                         f"{info.show_diff(d['ci_low'])}, {info.show_diff(d['ci_high'])}", f"{d['p_improvement']:.2f}",
                     ])  # fmt: skip
-        notes = [f"seed {t.seed}: {n}" for t in pool.teams for n in t.notes]
+        notes = [f"seed {t.seed}: {n}" for t in pool.teams for n in t.notes if not n.startswith(MACHINES_NOTE)]
+        if note := machines_note([r for t in pool.teams for r in [*t.runs.values(), *t.train_runs.values()]]):
+            notes.append(note)  # once for the pool, across its seeds
         episodes = sorted({len(t.keys) for t in pool.teams})
         n_ep = "/".join(str(n) for n in episodes)
         what = f"{n_ep} paired episodes each, Δ = controller − {ref_name}" if compared else f"{n_ep} episodes each"

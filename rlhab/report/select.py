@@ -26,7 +26,9 @@ import yaml
 from rlhab.errors import RlhabError, StoreError
 from rlhab.profile import Profile, load_profile
 from rlhab.report.labels import REFERENCES
-from rlhab.runs import Run, TrainRun, find_runs, find_train_runs, load_any, load_train_run, resolve_run_dir
+from rlhab.runs import (
+    Run, TrainRun, describe_signature, find_runs, find_train_runs, load_any, load_train_run, resolve_run_dir, run_signatures,
+)
 from rlhab.store import Store
 
 ENV_SECTIONS = ("agents", "region", "episode", "winds", "dynamics", "reward")  # what shapes an episode
@@ -280,6 +282,19 @@ def select_runs(store: Store, run_specs: list[str] | None = None, reference: str
     return Selection(teams=teams, issues=issues, missing=missing, reference=reference, pooled=pooled)
 
 
+MACHINES_NOTE = "learned runs from different machines"
+
+
+def machines_note(runs: list[Run | TrainRun]) -> str | None:
+    """One line when the learned runs among `runs` (trainings and their evaluations) ran on more
+    than one machine, whose float numbers then differ (`rlhab.runs.machine`); else None."""
+    sigs = list(dict.fromkeys(s for r in runs if r.kind in ("train", "evaluate") for s in run_signatures(r.meta)))
+    if len(sigs) < 2:
+        return None
+    return (f"{MACHINES_NOTE} ({'; '.join(describe_signature(s) for s in sigs)}): a training repeats bit for bit only on "
+            "one CPU family with the same versions and threads (docs/reproducibility.md)")  # fmt: skip
+
+
 def _make_team(name: str, agents: int, members: dict[str, Run], trains: list[TrainRun], seed: int | None = None) -> Team:
     first = next(iter(members.values()))
     keys = [_key(r) for r in first.rows]
@@ -305,5 +320,7 @@ def _make_team(name: str, agents: int, members: dict[str, Run], trains: list[Tra
         t = None if controller in train_runs else _latest_train(trains, first, controller, seed)
         if t is not None:
             train_runs[controller] = t
+    if note := machines_note([*members.values(), *train_runs.values()]):
+        notes.append(note)
     return Team(profile_name=name, agents=agents, profile=first.profile, runs=members, keys=keys, rows=rows, train_runs=train_runs,
                 notes=notes, seed=seed)  # fmt: skip

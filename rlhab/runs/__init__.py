@@ -6,6 +6,7 @@
     find      runs in a store, and a run named on the command line
     csvtext   CSV with exact floats (run folders and the report)
     lock      one writer per folder (`.lock`), and output folders checked before any work
+    machine   run.json's `machine` block: what decides a run's floating-point numbers
 """
 
 from rlhab.runs.csvtext import csv_text
@@ -14,6 +15,7 @@ from rlhab.runs.episodes import (
 )
 from rlhab.runs.find import find_runs, find_train_runs, load_any, resolve_run_dir
 from rlhab.runs.lock import LOCK_FILE, check_out_dir, folder_lock
+from rlhab.runs.machine import describe_signature, machine_info, resumed_machines, run_signatures
 from rlhab.runs.meta import KINDS, SCHEMA, RunMeta, read_meta, read_profile, run_header, write_meta
 from rlhab.runs.train import (
     CHECKPOINTS, METRICS_COLUMNS, TRAIN_KIND, MetricsLog, TrainRun, checkpoint_path, create_train_folder,
@@ -25,6 +27,6 @@ __all__ = [
     "MetricsLog", "Run", "RunMeta", "TrainRun", "check_out_dir", "checkpoint_path", "create_train_folder", "csv_text",
     "existing_checkpoint", "find_runs", "folder_lock", "find_train_runs", "load_any", "load_run", "load_train_run",
     "open_train_folder", "partial_dir", "peak_rss_mb", "read_meta", "read_profile", "read_train_metrics", "resolve_run_dir",
-    "run_header", "tb_dir", "trajectories_dataset", "trajectories_from_dataset", "write_meta", "write_run",
+    "run_header", "tb_dir", "describe_signature", "machine_info", "resumed_machines", "run_signatures", "trajectories_dataset", "trajectories_from_dataset", "write_meta", "write_run",
     "write_train_meta",
 ]  # fmt: skip

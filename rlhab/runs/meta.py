@@ -1,7 +1,7 @@
 """run.json and profile.yaml: what every run folder (baseline, evaluate, train) says about itself.
 
     <run>/run.json      schema, kind, controller, profile, agents, seed, episodes, rlhab_version,
-                        winds, created, then the kind's own fields
+                        winds, created, machine (`rlhab.runs.machine`), then the kind's own fields
     <run>/profile.yaml  the resolved profile the run was made with
 
 `schema` is the layout's version (SCHEMA). Folders written before it existed (rlhab 0.1.0) lack
@@ -19,6 +19,7 @@ import yaml
 from rlhab.version import __version__
 from rlhab.errors import StoreError
 from rlhab.profile import Profile, profile_from_dict
+from rlhab.runs.machine import machine_info
 from rlhab.store import atomic_write_json, utc_now
 
 SCHEMA = 1
@@ -40,6 +41,7 @@ def run_header(kind: str, controller: str, profile_name: str, agents: int, seed:
         "rlhab_version": __version__,
         "winds": dict(winds),
         "created": created or utc_now(),
+        "machine": machine_info(),
     }
 
 
@@ -62,7 +64,8 @@ def _check(meta, path: Path) -> dict:
 
 
 _TYPE_NAMES = {str: "text", int: "a whole number", dict: "a mapping"}
-_HEADER_TYPES = {"controller": str, "profile": str, "agents": int, "seed": int, "episodes": int, "winds": dict, "created": str}
+_HEADER_TYPES = {"controller": str, "profile": str, "agents": int, "seed": int, "episodes": int, "winds": dict, "created": str,
+                 "machine": dict}  # fmt: skip
 
 
 def read_text_file(path: Path, parse: Callable[[str], Any], missing: str) -> Any:

@@ -21,7 +21,7 @@ from rlhab.store import Store, atomic_path, atomic_write_json, atomic_write_text
 from rlhab.winds.era5.credentials import Redactor, rc_path
 from rlhab.winds.era5.errors import CdsCredentialsError, CdsError, CdsRefusedError
 from rlhab.winds.era5.merge import BadDelivery, check_part, open_nc, tidy
-from rlhab.winds.era5.request import DATASET, Era5Part
+from rlhab.winds.era5.request import CACHE_PARTS, DATASET, LIMITS_FILE, Era5Part
 
 
 def make_client(url: str, key: str, *, progress: bool, retries: int, retry_wait_s: float, log: Callable[[str], None]):
@@ -67,7 +67,20 @@ def make_client(url: str, key: str, *, progress: bool, retries: int, retry_wait_
 
 
 def era5_cache_dir(store: Store) -> Path:
-    return store.root / "cache" / "era5"
+    return store.root.joinpath(*CACHE_PARTS)
+
+
+def remember_max_fields(store: Store, name: str, limit: int) -> None:
+    """Record that requests of `limit` fields worked for dataset `name` (read by `learned_max_fields`),
+    so that a rerun, into the store or to --out FILE, asks for the same parts and finds them cached."""
+    path = era5_cache_dir(store) / LIMITS_FILE
+    try:
+        known = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        known = {}
+    known = known if isinstance(known, dict) else {}
+    if known.get(name) != limit:
+        atomic_write_json(path, {**known, name: int(limit)})
 
 
 def unzip_delivery(path: Path) -> None:

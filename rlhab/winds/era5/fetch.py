@@ -10,7 +10,7 @@ from typing import Callable
 from rlhab.errors import RlhabError
 from rlhab.store import Store
 from rlhab.winds.atmosphere import G0_MPS2
-from rlhab.winds.era5.client import era5_cache_dir, fetch_part, make_client
+from rlhab.winds.era5.client import era5_cache_dir, fetch_part, make_client, remember_max_fields
 from rlhab.winds.era5.credentials import Redactor, cds_credentials
 from rlhab.winds.era5.merge import describe_merged, merge_parts
 from rlhab.winds.era5.errors import CdsError, CdsRefusedError
@@ -98,6 +98,7 @@ def _fetch_output(output: Era5Output, plan: Era5Plan, fetch, store: Store, url: 
     used = replace(output, parts=tuple(parts), max_fields=limit)
     manifest = {**describe_merged(merged, plan, used, files, url), "max_fields": limit, "refused_fields": refused_at}
     path = write_dataset(merged, store, output.name, manifest, band_km=plan.band_km, out=output.out)
+    remember_max_fields(store, output.name, limit)
     z_km = merged["z"].values / G0_MPS2 / 1000.0
     return Era5Result(
         output.year, output.name, path, output.out is None, downloaded, len(parts) - downloaded,

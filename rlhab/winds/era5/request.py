@@ -232,15 +232,31 @@ def halve(part: Era5Part) -> tuple[Era5Part, Era5Part] | None:
     return None
 
 
-def learned_max_fields(home: Path | None, name: str) -> int | None:
-    """The fields per request that worked when store dataset `name` was last fetched (its manifest's `max_fields`)."""
+# in the ERA5 part cache: the fields per request that worked, by dataset name, for every fetch
+# (a store dataset's manifest says the same; a fetch written to --out FILE has only this)
+CACHE_PARTS = ("cache", "era5")
+LIMITS_FILE = "max_fields.json"
+
+
+def _sound_limit(value) -> int | None:
+    return value if isinstance(value, int) and not isinstance(value, bool) and value >= 1 else None
+
+
+def learned_max_fields(home: Path | None, name: str, manifest: bool = True) -> int | None:
+    """The fields per request that worked when dataset `name` was last fetched: its store
+    manifest's `max_fields` (`manifest`), else the ERA5 cache's record of it; None if neither vouches."""
     if home is None:
         return None
-    try:
-        value = json.loads((Path(home) / "datasets" / f"{name}.json").read_text(encoding="utf-8")).get("max_fields")
-    except (OSError, ValueError, AttributeError):  # no manifest, or one that vouches for nothing
-        return None
-    return value if isinstance(value, int) and not isinstance(value, bool) and value >= 1 else None
+    sources = [Path(home) / "datasets" / f"{name}.json"] if manifest else []
+    for path in [*sources, Path(home).joinpath(*CACHE_PARTS, LIMITS_FILE)]:
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+            found = _sound_limit(data.get("max_fields") if path.name != LIMITS_FILE else data.get(name))
+        except (OSError, ValueError, AttributeError):  # no file, or one that vouches for nothing
+            continue
+        if found is not None:
+            return found
+    return None
 
 
 def plan_era5(
@@ -293,7 +309,7 @@ def plan_era5(
 
     outputs = []
     for year, ds_name, out_path in output_names(name, f"era5-{region}", month, years, out):
-        limit = max_fields or (learned_max_fields(home, ds_name) if out_path is None else None) or DEFAULT_MAX_FIELDS
+        limit = max_fields or learned_max_fields(home, ds_name, manifest=out_path is None) or DEFAULT_MAX_FIELDS
         whole = Era5Part(year, month, tuple(range(1, calendar.monthrange(year, month)[1] + 1)), hours, variables, levels_hpa, box)
         outputs.append(Era5Output(year, ds_name, out_path, split_part(whole, limit), limit))
     return Era5Plan(region, box, month, levels_hpa, hours, variables, max_fields or outputs[0].max_fields, band, tuple(outputs))
