@@ -11,7 +11,7 @@ from rlhab.controllers import make_controller
 from rlhab.metrics import DEFAULT_GRID_KM, check_grid_km, episode_metrics, summarize_rows
 from rlhab.profile import MAX_BATCH, MAX_EPISODES, check_int, check_seed
 from rlhab.rollout import rollout
-from rlhab.runs import check_out_dir, folder_lock, partial_dir, write_run
+from rlhab.runs import check_out_dir, owned_folder, partial_dir, profile_digest, write_run
 from rlhab.store import Store
 from rlhab.winds import load_winds
 
@@ -52,7 +52,8 @@ def run_baseline(
     if winds is None:
         winds = load_winds(profile, store)
     run_dir = out_dir if out_dir is not None else store.new_run_dir("baseline", Path(profile.name).stem)
-    with folder_lock(run_dir, "out_dir"):
+    command = {"profile_sha256": profile_digest(profile), "seed": seed, "episodes": episodes, "grid_km": float(grid_km)}
+    with owned_folder(run_dir, "baseline", command, "out_dir"):
         if started is not None:
             started(run_dir, episodes * profile.episode.steps)
         t0 = time.perf_counter()

@@ -22,7 +22,7 @@ from rlhab.metrics import DEFAULT_GRID_KM, check_grid_km, episode_metrics, summa
 from rlhab.observe_set import SetObservation, own_size
 from rlhab.profile import MAX_BATCH, MAX_EPISODES, check_int, check_seed, load_profile
 from rlhab.rollout import rollout
-from rlhab.runs import CHECKPOINTS, check_out_dir, existing_checkpoint, folder_lock, partial_dir, read_profile, write_run
+from rlhab.runs import CHECKPOINTS, check_out_dir, existing_checkpoint, owned_folder, partial_dir, profile_digest, read_profile, write_run
 from rlhab.store import Store, sha256_file
 from rlhab.winds import load_winds
 
@@ -75,10 +75,13 @@ def evaluate_run(
     store = store or Store.default()
     winds = load_winds(profile, store)
     run_dir = out_dir if out_dir is not None else store.new_run_dir("evaluate", Path(profile.name).stem)
-    with folder_lock(run_dir, "out_dir"):
+    ck_sha256 = sha256_file(ck_path)
+    command = {"profile_sha256": profile_digest(profile), "checkpoint_sha256": ck_sha256, "seed": seed, "episodes": episodes,
+               "grid_km": float(grid_km), "device": device}  # fmt: skip
+    with owned_folder(run_dir, "evaluate", command, "out_dir"):
         t0 = time.perf_counter()
         observe = SetObservation(profile) if sd["config"].get("agent_net", "mlp") == "set" else None
-        controller = QMIXController(policy, sha256_file(ck_path), int(sd["config"].get("decision_interval_steps", 1)), observe)
+        controller = QMIXController(policy, ck_sha256, int(sd["config"].get("decision_interval_steps", 1)), observe)
         traj = rollout(profile, winds, controller, seed, range(episodes), batch_size, progress, checkpoint_dir=partial_dir(run_dir))
         rows = episode_metrics(traj, profile, grid_km)
         wall_s = time.perf_counter() - t0

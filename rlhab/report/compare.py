@@ -36,7 +36,7 @@ from rlhab.report.select import Selection, Team, select_runs
 from rlhab.report.tables import (
     PAIRED_COLUMNS, SUMMARY_COLUMNS, DisplayTable, display_tables, episode_rows, paired_rows, summary_rows,
 )
-from rlhab.runs import check_out_dir, csv_text, folder_lock
+from rlhab.runs import check_out_dir, claim_folder, csv_text, owned_folder
 from rlhab.store import Store, atomic_write_bytes, atomic_write_json, atomic_write_text, new_stamped_dir, utc_now
 from rlhab.sweep.state import load_sweep
 
@@ -238,6 +238,10 @@ def compare_report(
     check_int("resamples", resamples, 100, MAX_RESAMPLES)
     check_seed(seed)
     out_dir = check_out_dir(out_dir)
+    command = {"runs": [_spec_key(s) for s in run_specs or []], "sweep": None if sweep is None else _spec_key(str(sweep)),
+               "reference": reference, "shown_episodes": shown_episodes, "resamples": resamples, "seed": seed, "grid_km": grid_km}  # fmt: skip
+    if out_dir is not None and out_dir.is_dir():
+        claim_folder(out_dir, "report", command, "out_dir", write=False)  # refused before any work; claimed when written
     progress = progress or (lambda stage: None)
     progress("reading runs")
     trial_specs, unfinished = sweep_run_specs(sweep) if sweep is not None else ([], [])
@@ -259,7 +263,7 @@ def compare_report(
 
     progress("writing")
     out = out_dir if out_dir is not None else default_report_dir(store, reference)
-    with folder_lock(out, "out_dir"):
+    with owned_folder(out, "report", command, "out_dir"):
         files: list[Path] = []
         for f in figs:
             atomic_write_bytes(out / f"{f.name}.png", f.png)
@@ -319,6 +323,12 @@ def compare_report(
         atomic_write_text(html_path, html)
         files.append(html_path)
     return ReportResult(out, html_path, files, selection, tables, summary, paired, skipped, seed_tables)
+
+
+def _spec_key(spec: str) -> str:
+    """A run or sweep as the report's command records it: a folder by its absolute path, else as given."""
+    path = Path(spec).expanduser()
+    return str(path.resolve()) if path.is_dir() else spec
 
 
 def sweep_run_specs(sweep: Path) -> tuple[list[str], list[str]]:
