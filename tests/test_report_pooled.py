@@ -25,9 +25,8 @@ from rlhab.report.tables import PAIRED_COLUMNS, paired_rows
 from rlhab.rollout import rollout
 from rlhab.runs import read_train_metrics
 from rlhab.store import Store
-from rlhab.sweep.spec import Trial
-from rlhab.sweep.state import SweepState, TrialState
-from rlhab.version import __version__
+from rlhab.sweep.spec import Trial, spec_from_arguments
+from rlhab.sweep.state import open_sweep
 from report_helpers import chromium_path, load_in_chromium, read_csv, read_json, tiny_profile, write_train_run, write_valued_run
 
 SEEDS = (0, 1, 2)
@@ -46,11 +45,18 @@ def label(job: str, s: int) -> str:
     return f"{job}/{Trial(job, 'six_agents.yaml', s, {'agents': 3}).label}"
 
 
-def write_study(sweep_dir, winds, seeds=SEEDS, extra_trials=()) -> dict:
-    """Baseline, training and evaluation folders of each seed under `sweep_dir`, and its sweep.json."""
+def study_spec(seeds):
+    return spec_from_arguments({"profiles": ["six_agents.yaml"], "seeds": list(seeds), "jobs": ["baseline", "train", "evaluate"],
+                                "sets": {}, "grid": {"agents": [3]}, "episodes": EPISODES, "steps": None})  # fmt: skip
+
+
+def write_study(sweep_dir, winds, seeds=SEEDS, failed_seed=None) -> dict:
+    """Baseline, training and evaluation folders of each seed under `sweep_dir`, its sweep.json,
+    and (failed_seed) a seed whose evaluate trial failed and whose other trials never ran."""
+    state = open_sweep(sweep_dir, study_spec([*seeds, *([failed_seed] if failed_seed is not None else [])]))
     p = tiny_profile(3)
     base = VoronoiController(p)
-    runs, trials = {}, []
+    runs = {}
     for s in seeds:
         traj = rollout(p, winds, base, s, list(range(EPISODES)))
         reward = [r["episode_reward"] for r in episode_metrics(traj, p)]
@@ -63,8 +69,9 @@ def write_study(sweep_dir, winds, seeds=SEEDS, extra_trials=()) -> dict:
             {"train_run": str(train), "checkpoint": "best"},
         )  # fmt: skip
         runs[("train", s)] = train
-        trials += [TrialState(job, "six_agents.yaml", s, {"agents": 3}, label(job, s), status="done", attempts=1) for job in ("baseline", "train", "evaluate")]
-    SweepState(sweep_dir, {"profiles": ["six_agents.yaml"], "seeds": list(seeds)}, __version__, trials + list(extra_trials)).save()
+    for t in state.trials:
+        if t.seed == failed_seed and t.job == "evaluate":
+            state.update(t, status="failed", attempts=1, error="qmix.lr 0: must be > 0")
     return runs
 
 
@@ -72,9 +79,7 @@ def write_study(sweep_dir, winds, seeds=SEEDS, extra_trials=()) -> dict:
 def study(tmp_path_factory, winds6):
     """The 3-seed study as a sweep folder (plus one failed trial), and its report built through --sweep."""
     root = tmp_path_factory.mktemp("pooled")
-    failed = TrialState("evaluate", "six_agents.yaml", 9, {"agents": 3}, label("evaluate", 9), status="failed", attempts=1,
-                        error="qmix.lr 0: must be > 0")  # fmt: skip
-    runs = write_study(root / "sweep", winds6, extra_trials=[failed])
+    runs = write_study(root / "sweep", winds6, failed_seed=9)
     out = root / "report"
     result = compare_report(Store(root / "home"), out_dir=out, resamples=2000, sweep=root / "sweep")
     return runs, out, result, root
@@ -189,8 +194,10 @@ def test_a_seed_with_a_shorter_log_bands_only_the_steps_every_seed_reached(study
 def test_sweep_report_lists_the_failed_trial_and_shows_pooled_tables_and_bands(study):
     _, out, result, _ = study
     assert result.selection.pooled and [t.seed for t in result.selection.teams] == list(SEEDS)
-    (line,) = result.selection.missing
+    *never_ran, line = result.selection.missing
     assert line == f"sweep trial {label('evaluate', 9)} failed (qmix.lr 0: must be > 0); not in the report"
+    assert never_ran == [f"sweep trial {label(job, 9)} is pending; not in the report (run the sweep's command again to finish it)"
+                         for job in ("baseline", "train")]  # fmt: skip
     manifest = read_json(out / "report.json")
     assert [t["seed"] for t in manifest["teams"]] == list(SEEDS) and manifest["sweep"].endswith("sweep")
     assert "learning_curves" in manifest["figures"] and "trajectories_3agents_six_agents" in manifest["figures"]
@@ -230,7 +237,7 @@ def test_cli_reports_a_sweep_and_names_its_failed_trial(study, monkeypatch, tmp_
 
 @pytest.mark.parametrize("make, message", [
     (lambda d: None, "no sweep.json (not a sweep folder)"),
-    (lambda d: SweepState(d, {}, __version__, [TrialState("baseline", "six_agents.yaml", 0, {}, "baseline/x")]).save(), "no finished trial yet (1 trials)"),
+    (lambda d: open_sweep(d, study_spec([0])), "no finished trial yet (3 trials)"),
 ])  # fmt: skip
 def test_cli_bad_sweep_folder_is_one_line_and_exit_2(make, message, monkeypatch, tmp_path):
     monkeypatch.setenv("RLHAB_HOME", str(tmp_path))

@@ -99,31 +99,34 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path):
 
 
 # ---- in-process -----------------------------------------------------------------------------
-def test_in_process_sweep_without_ray_fails_only_the_bad_grid_value_and_refuses_another_command(embedded_home, tmp_path):
+def test_in_process_sweep_without_ray_refuses_a_bad_grid_value_up_front_and_another_command(embedded_home, tmp_path):
     out = tmp_path / "sweep"
     args = ["sweep", *SETS, "--seeds", "1", "--jobs", "baseline", "-n", "2", "--grid", "region.sensor_radius_km=40,-1",
             "--out", str(out)]  # fmt: skip
     code = (f"import sys; sys.modules['ray'] = None; sys.argv = ['rlhab', *{args!r}]; "
             "from rlhab.cli.main import main; main()")  # fmt: skip
     env = {**os.environ, "RLHAB_HOME": str(embedded_home), "OMP_NUM_THREADS": "1"}
+    env.pop("RAY_ADDRESS", None)
+    bad = subprocess.run([sys.executable, "-c", code.replace("'--out'", "'--address', 'none', '--out'")], env=env, capture_output=True,
+                         text=True, timeout=300)  # fmt: skip
+    assert bad.returncode == 2 and "--grid region.sensor_radius_km=-1" in bad.stderr and not out.exists()
+    code = code.replace("40,-1", "40")
     no_ray = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert no_ray.returncode == 2 and "pip install 'rlhab[ray]'" in no_ray.stderr  # the default address needs Ray
     assert not out.exists()
     code = code.replace("'--out'", "'--address', 'none', '--out'")
     proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 1, proc.stderr
+    assert proc.returncode == 0, proc.stderr
     state = load_sweep(out)
-    good, bad = state.trials
+    (good,) = state.trials
     assert (good.status, good.overrides, good.run, good.attempts) == ("done", {"region.sensor_radius_km": 40}, "baseline/six_agents-region.sensor_radius_km=40-seed1", 1)
-    assert bad.status == "failed" and "sensor_radius_km" in bad.error and "\n" not in bad.error
     assert state.done() == [good] and (state.path(good) / "run.json").is_file()
-    assert json.loads((out / "sweep.json").read_text())["arguments"]["grid"] == {"region.sensor_radius_km": [40, -1]}
+    assert json.loads((out / "sweep.json").read_text())["arguments"]["grid"] == {"region.sensor_radius_km": [40]}
 
     other = CliRunner().invoke(app, ["sweep", "--seeds", "0-1", "--address", "none", "--out", str(out)])
-    assert other.exit_code == 2 and "holds a different sweep" in other.output
+    assert other.exit_code == 2 and "holds a sweep of another command" in other.output
 
 
-# ---- Ray ------------------------------------------------------------------------------------
 @needs_ray
 def test_a_local_instance_listens_on_loopback_only_even_where_ray_was_imported_first(tmp_path):
     """Every listening socket of the private instance (GCS, raylet, agents, workers) is on the

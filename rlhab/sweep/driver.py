@@ -1,12 +1,13 @@
 """`run_sweep`: the library call behind `rlhab sweep`.
 
-It checks the arguments, opens (or refuses) the sweep's folder, skips trials whose run folders
-are finished, runs the rest in-process or on Ray, and keeps sweep.json up to date as trials start
-and end. A finished sweep returns at once, starting nothing (not even Ray).
+It checks the arguments (the Ray address too, by connecting), claims (or refuses) the sweep's
+folder, skips trials whose run folders are finished, runs the rest in-process or on Ray, and logs
+each trial's start and end. A finished sweep returns at once, starting nothing (not even Ray).
 """
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from dataclasses import dataclass
@@ -15,12 +16,12 @@ from typing import Any, Callable, Mapping, Sequence
 
 from rlhab.errors import RlhabError
 from rlhab.profile import check_int
-from rlhab.runs import check_out_dir, folder_lock
+from rlhab.runs import check_out_dir, owned_folder
 from rlhab.store import Store
+from rlhab.sweep.address import resolve_address
 from rlhab.sweep.execute import Outcome, Task, execute_inline, execute_ray, ray_available
-from rlhab.sweep.jobs import finished
 from rlhab.sweep.spec import JOBS, SweepSpec, make_spec
-from rlhab.sweep.state import SweepState, TrialState, count_attempts, open_sweep
+from rlhab.sweep.state import AttemptWatch, SweepState, TrialState, count_attempts, open_sweep
 
 MAX_WORKERS = 4096
 MAX_RETRIES = 100
@@ -74,35 +75,33 @@ def run_sweep(
     workers = (os.cpu_count() or 1) if workers is None else check_int("workers", workers, 1, MAX_WORKERS)
     check_int("retries", retries, 0, MAX_RETRIES)
     out = check_out_dir(out, "out")
-    address = address or os.environ.get("RAY_ADDRESS") or None
-    if address is not None and address.strip().lower() in ("none", "local"):
-        address = address.strip().lower()
-    inline = address == "none"
-    if not inline and not ray_available():
+    addr = resolve_address(address)  # its form, then a short connection: before the folder is touched
+    if addr.mode != "none" and not ray_available():
         raise RlhabError(f"address: {RAY_HINT}")
     store = store or Store.default()
     sweep_dir = out if out is not None else store.new_run_dir("sweep", _label(spec.profiles))
-    with folder_lock(sweep_dir, "out"):  # one driver per sweep folder; each trial locks its own run folder
-        return _run(open_sweep(sweep_dir, spec), spec, store, inline, address, workers, int(retries), progress, opened)
+    arguments = json.loads(json.dumps(spec.arguments()))
+    with owned_folder(sweep_dir, "sweep", arguments, "out"):  # one driver per sweep folder; each trial locks its own run folder
+        return _run(open_sweep(sweep_dir, spec), spec, store, addr.mode == "none", addr.ray_address, workers, int(retries),
+                    progress, opened)  # fmt: skip
 
 
 def _run(state: SweepState, spec: SweepSpec, store: Store, inline: bool, address: str | None, workers: int, retries: int,
          progress: Callable[[SweepEvent], None] | None, opened: Callable[[SweepState, int], None] | None) -> SweepResult:  # fmt: skip
-    """The trials still to run, in-process or on Ray, with sweep.json kept up to date."""
+    """The trials still to run, in-process or on Ray, each start and end appended to the sweep's log."""
     t0 = time.perf_counter()
-    for t in state.trials:  # a run folder that finished after the driver stopped counts as done
-        if finished(t.job, state.path(t)) and t.status != "done":
-            t.status, t.error = "done", None
-    todo = [t for t in state.trials if t.status != "done"]
+    todo = [t for t in state.trials if t.status != "done"]  # open_sweep checked every run folder
     if opened is not None:
         opened(state, len(todo))
     if not todo:
         return SweepResult(state, 0, 0.0)
     for t in todo:
-        t.status, t.error = "pending", None
-    state.save()
+        if t.status != "pending":
+            state.update(t, status="pending", error=None)
     tasks = _tasks(state, todo, spec, store)
     by_id = {t.run: t for t in state.trials}
+    by_file = {state.attempts_file(t).name: t for t in todo}
+    watch = AttemptWatch(state)
 
     def emit(event: str, trial: TrialState) -> None:
         if progress is not None:
@@ -110,34 +109,28 @@ def _run(state: SweepState, spec: SweepSpec, store: Store, inline: bool, address
 
     def started(task: Task) -> None:
         trial = by_id[task["id"]]
-        trial.status, trial.attempts = "running", count_attempts(state.attempts_file(trial)) + 1
-        state.save()
+        state.update(trial, status="running", attempts=count_attempts(state.attempts_file(trial)) + 1)
         emit("start", trial)
 
     def poll() -> None:
-        changed = []
-        for t in todo:
-            n = count_attempts(state.attempts_file(t))
-            if n != t.attempts:
-                t.attempts = n
-                if t.status == "pending":
-                    t.status = "running"
-                    changed.append(t)
-        if changed:
-            state.save()
-        for t in changed:
-            emit("start", t)
+        for name, n in watch.changed().items():
+            t = by_file.get(name)
+            if t is None or n == t.attempts:
+                continue
+            was = t.status
+            state.update(t, attempts=n, status="running" if was == "pending" else was)
+            if was == "pending":
+                emit("start", t)
 
     def ended(task: Task, outcome: Outcome) -> None:
         poll()
         trial = by_id[task["id"]]
         after = by_id.get(task["after"] or "")
-        trial.status, trial.wall_s = outcome["status"], round(float(outcome["wall_s"]), 3)
-        trial.error = outcome["error"] if outcome["status"] == "failed" else None
-        if trial.status == "failed" and after is not None and after.status == "failed":
-            trial.error = "its train trial failed"
-        trial.attempts = count_attempts(state.attempts_file(trial))
-        state.save()
+        error = outcome["error"] if outcome["status"] == "failed" else None
+        if outcome["status"] == "failed" and after is not None and after.status == "failed":
+            error = "its train trial failed"
+        state.update(trial, status=outcome["status"], wall_s=round(float(outcome["wall_s"]), 3), error=error,
+                     attempts=count_attempts(state.attempts_file(trial)))  # fmt: skip
         emit("end", trial)
 
     if inline:

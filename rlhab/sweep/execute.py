@@ -18,11 +18,13 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 from rlhab.errors import RlhabError
-from rlhab.store import Store
+from rlhab.store import Store, make_dir
 from rlhab.sweep.jobs import run_job
 from rlhab.sweep.state import mark_attempt
 
 ONE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+# a head that accepts the connection but does not answer as Ray's GCS: give up joining it after this
+JOIN_TIMEOUT_ENV = {"RAY_gcs_rpc_server_reconnect_timeout_s": "20", "RAY_gcs_server_request_timeout_seconds": "20"}
 # Ray's unix sockets live under <temp>/session_<date>_<time>_<pid>/sockets/ and a socket path may
 # not exceed ~107 bytes: a store deeper than this keeps Ray's temp folder in the system's instead
 _RAY_TEMP_MAX_CHARS = 40
@@ -83,12 +85,18 @@ def ray_available() -> bool:
     return importlib.util.find_spec("ray") is not None
 
 
-def _ray_temp_dir(store: Store) -> Path:
-    temp = store.root.resolve() / "ray"
-    if len(str(temp)) > _RAY_TEMP_MAX_CHARS:
-        temp = Path(tempfile.gettempdir()) / f"rlhab-ray-{os.getuid()}"
-    temp.mkdir(parents=True, exist_ok=True)
-    return temp
+def _ray_dir(store: Store, name: str, max_chars: int | None = None) -> Path:
+    """A folder for Ray's files: in the store where Ray can use its path, else in the system's temp
+    folder. Ray encodes these paths as ASCII (a non-ASCII one raised UnicodeEncodeError inside it)."""
+    folder = store.root.resolve() / name
+    if not str(folder).isascii() or (max_chars is not None and len(str(folder)) > max_chars):
+        temp = Path(tempfile.gettempdir()).resolve()
+        if not str(temp).isascii():
+            raise RlhabError(f"the store {store.root} and the temp folder {temp} have non-ASCII paths, which Ray cannot use; "
+                             "set TMPDIR to an ASCII path or run with --address none")  # fmt: skip
+        folder = temp / f"rlhab-{name}-{os.getuid()}"
+    make_dir(folder)
+    return folder
 
 
 @contextlib.contextmanager
@@ -107,13 +115,16 @@ def _start_ray(address: str | None, workers: int, store: Store) -> None:
     """Join the cluster at `address`, or start a private local instance on 127.0.0.1."""
     common = {"runtime_env": {"env_vars": ONE_THREAD_ENV}, "logging_level": logging.WARNING, "log_to_driver": False}
     if address is not None:
-        with _environ({"RAY_USAGE_STATS_ENABLED": "0"}):
+        with _environ({"RAY_USAGE_STATS_ENABLED": "0", **JOIN_TIMEOUT_ENV}):
             import ray
 
-            ray.init(address=address, **common)
+            try:
+                ray.init(address=address, **common)
+            except Exception as err:  # Ray raises ConnectionError, RuntimeError, ValueError, ... for a head it cannot join
+                raise RlhabError(f"address {address}: Ray could not join the cluster there ({_one_line(f'{type(err).__name__}: {err}')[:200]})",
+                                 param="address") from None  # fmt: skip
         return
-    spill = store.root.resolve() / "ray-spill"
-    spill.mkdir(parents=True, exist_ok=True)
+    spill = _ray_dir(store, "ray-spill")
     # Ray resolves 127.0.0.1 to the machine's outward address, and its servers then listen on every
     # interface, unless told this is a one-machine instance. It reads that setting when it is first
     # imported, so a process that imported ray earlier (a user's program, a test) would keep the
@@ -124,7 +135,7 @@ def _start_ray(address: str | None, workers: int, store: Store) -> None:
 
         with _one_machine():
             ray.init(address="local", num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1",
-                     _temp_dir=str(_ray_temp_dir(store)), object_spilling_directory=str(spill), **common)  # fmt: skip
+                     _temp_dir=str(_ray_dir(store, "ray", _RAY_TEMP_MAX_CHARS)), object_spilling_directory=str(spill), **common)  # fmt: skip
 
 
 @contextlib.contextmanager
@@ -158,7 +169,8 @@ def execute_ray(tasks: list[Task], address: str | None, workers: int, retries: i
         refs: dict[str, Any] = {}
         for task in sorted(tasks, key=lambda t: t["after"] is not None):  # trains and baselines first
             refs[task["id"]] = remote.remote(task, refs.get(task["after"])) if task["after"] in refs else remote.remote(task)
-        by_ref = {ref: next(t for t in tasks if t["id"] == tid) for tid, ref in refs.items()}
+        by_id = {t["id"]: t for t in tasks}
+        by_ref = {ref: by_id[tid] for tid, ref in refs.items()}
         pending = list(by_ref)
         while pending:
             ready, pending = ray.wait(pending, num_returns=1, timeout=1.0)

@@ -12,21 +12,10 @@ from pathlib import Path
 from typing import Any
 
 from rlhab.baseline import run_baseline
-from rlhab.errors import RlhabError
 from rlhab.marl.evaluate import evaluate_run
 from rlhab.marl.run import train_run
 from rlhab.profile import load_profile
-from rlhab.runs import read_meta
 from rlhab.store import Store
-
-
-def finished(job: str, run_dir: Path) -> bool:
-    """Whether a trial's run folder is complete (run.json is written last; a training says so)."""
-    try:
-        meta = read_meta(run_dir)
-    except RlhabError:
-        return False
-    return job != "train" or meta.get("status") == "finished"
 
 
 def run_job(job: str, profile: str, overrides: dict[str, Any], seed: int, episodes: int, steps: int | None,

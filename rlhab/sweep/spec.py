@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +22,8 @@ from rlhab.profile import MAX_EPISODES, STEPS_MAX, check_int, check_seed, load_p
 
 JOBS = ("baseline", "train", "evaluate")
 MAX_SEEDS = 10_000
+MAX_TRIALS = 10_000  # one sweep's trials (profiles x grid points x seeds x jobs), checked before any work
+MAX_LABEL_BYTES = 200  # a trial's run-folder name (file systems allow 255)
 _UNSAFE = re.compile(r"[^A-Za-z0-9._=-]+")
 
 
@@ -134,7 +137,9 @@ def make_spec(
     episodes: int = 100,
     steps: int | None = None,
 ) -> SweepSpec:
-    """Check a sweep's own arguments (a grid value is checked by its trial, which fails alone)."""
+    """Check a sweep's arguments before any work: the trial count first (MAX_TRIALS), then each
+    profile with the sets, and each grid value on each profile (a value only a combination of grid
+    values makes bad is its trials' failure)."""
     profiles = (profiles,) if isinstance(profiles, str) else tuple(profiles)
     if not profiles or len(set(profiles)) != len(profiles):
         raise RlhabError(f"profiles {', '.join(profiles) or '(none)'}: give one or more, each once")
@@ -142,6 +147,13 @@ def make_spec(
     if steps is not None:
         check_int("steps", steps, 1, STEPS_MAX)
     sets, grid = dict(sets or {}), {k: list(v) for k, v in (grid or {}).items()}
+    seeds, jobs = parse_seeds(seeds), parse_jobs(jobs)
+    n_trials = len(profiles) * len(seeds) * len(jobs) * math.prod(len(v) for v in grid.values())
+    if n_trials > MAX_TRIALS:
+        sizes = " x ".join([f"{len(profiles)} profiles", *(f"{len(v)} {k} values" for k, v in grid.items()), f"{len(seeds)} seeds",
+                            f"{len(jobs)} jobs"])  # fmt: skip
+        raise RlhabError(f"grid: {sizes} make {n_trials:,} trials; at most {MAX_TRIALS:,} in one sweep (split it into several sweeps)",
+                         param="grid")  # fmt: skip
     for key, values in grid.items():
         if not key or not values:
             raise RlhabError(f"grid {key}: give a dotted key and at least one value")
@@ -150,10 +162,46 @@ def make_spec(
         if key in sets:
             raise RlhabError(f"grid {key}: also given in sets; give it in one of them")
     for p in profiles:
-        load_profile(p, sets)  # a bad profile or set value fails every trial: refuse it now
-    spec = SweepSpec(profiles, parse_seeds(seeds), parse_jobs(jobs), sets, grid, int(episodes), None if steps is None else int(steps))
-    runs = [t.run for t in spec.trials()]
-    if len(set(runs)) != len(runs):
-        dup = next(r for r in runs if runs.count(r) > 1)
-        raise RlhabError(f"profiles/grid: two trials would share the run folder {dup}; give values that differ in their letters and digits")
+        base = load_profile(p, sets)  # a bad profile or set value fails every trial: refuse it now
+        for key, values in grid.items():
+            for value in values:  # an unknown key or a bad value too
+                try:
+                    load_profile(base, {key: value})
+                except RlhabError as err:
+                    raise RlhabError(f"grid {shown(key, quote=False)}={shown(value, 40)}: {err}", param="grid") from None
+    spec = SweepSpec(profiles, seeds, jobs, sets, grid, int(episodes), None if steps is None else int(steps))
+    check_runs(spec)
     return spec
+
+
+def check_runs(spec: SweepSpec) -> None:
+    """Every trial has its own run folder, a plain name inside the sweep's folder."""
+    seen: set[str] = set()
+    for t in spec.trials():
+        label = t.label
+        if len(label.encode("utf-8")) > MAX_LABEL_BYTES or label in ("", ".", "..") or "/" in label:
+            raise RlhabError(f"profiles/grid: the run folder name {shown(label, 60)} is not a plain name of at most {MAX_LABEL_BYTES} "
+                             "bytes; use shorter profile names or grid values")  # fmt: skip
+        if t.run in seen:
+            raise RlhabError(f"profiles/grid: two trials would share the run folder {t.run}; give values that differ in their letters and digits")
+        seen.add(t.run)
+
+
+def spec_from_arguments(arguments: dict[str, Any]) -> SweepSpec:
+    """The spec sweep.json's arguments record, checked in form only (a report reads a sweep without
+    its profiles at hand); RlhabError if they are not a sweep's."""
+    a = arguments
+    keys = {"profiles", "seeds", "jobs", "sets", "grid", "episodes", "steps"}
+    if not isinstance(a, dict) or set(a) != keys:
+        raise RlhabError(f"expected the arguments {', '.join(sorted(keys))}")
+    ok = (isinstance(a["profiles"], list) and a["profiles"] and all(isinstance(p, str) for p in a["profiles"])
+          and isinstance(a["sets"], dict) and isinstance(a["grid"], dict)
+          and all(isinstance(v, list) and v for v in a["grid"].values())
+          and isinstance(a["episodes"], int) and (a["steps"] is None or isinstance(a["steps"], int)))  # fmt: skip
+    if not ok:
+        raise RlhabError("profiles, sets, grid, episodes or steps of the wrong type")
+    seeds, jobs = parse_seeds(a["seeds"]), parse_jobs(a["jobs"])
+    if len(a["profiles"]) * len(seeds) * len(jobs) * math.prod(len(v) for v in a["grid"].values()) > MAX_TRIALS:
+        raise RlhabError(f"more than {MAX_TRIALS:,} trials")
+    return SweepSpec(tuple(a["profiles"]), seeds, jobs, dict(a["sets"]), {k: list(v) for k, v in a["grid"].items()},
+                     check_int("episodes", a["episodes"], 1, MAX_EPISODES), a["steps"])  # fmt: skip
