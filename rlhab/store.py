@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
-from rlhab.errors import StoreError
+from rlhab.errors import StoreError, shown
 from rlhab.version import __version__
 
 def _file_mode() -> int:
@@ -51,10 +51,30 @@ def validate_name(name: str, what: str = "dataset name") -> str:
     return name
 
 
+PATH_MAX_BYTES = 4096  # Linux's PATH_MAX: a longer path cannot be opened at all
+NAME_MAX_BYTES = 255  # one folder or file name
+
+
+def check_path(path: Path | str, what: str, param: str | None = None) -> Path:
+    """`path` if the system can use it, else StoreError naming `what` (a flag or a variable) and
+    saying in words what is wrong, showing only the start of the path."""
+    raw = os.fsencode(str(path))
+    head = shown(str(path), 60, quote=False)
+    if len(raw) > PATH_MAX_BYTES:
+        raise StoreError(f"{what} {head}: the path is {len(raw):,} bytes long; at most {PATH_MAX_BYTES:,} are allowed", param=param)
+    long = next((part for part in raw.split(b"/") if len(part) > NAME_MAX_BYTES), None)
+    if long is not None:
+        raise StoreError(f"{what} {head}: a folder or file name in the path is {len(long):,} bytes long; at most "
+                         f"{NAME_MAX_BYTES} are allowed", param=param)  # fmt: skip
+    return Path(path)
+
+
 def default_home() -> Path:
     env = os.environ.get("RLHAB_HOME")
     if env:
-        home = Path(env).expanduser()
+        home = check_path(Path(env).expanduser(), "RLHAB_HOME")
+        if home.is_symlink() and not home.exists():
+            raise StoreError(f"RLHAB_HOME {home}: is a dangling symbolic link (it points to {os.readlink(home)}, which does not exist)")
         if home.exists() and not home.is_dir():
             raise StoreError(f"RLHAB_HOME {home}: exists and is not a folder (the store is a folder)")
         return home
@@ -147,7 +167,7 @@ def check_out_file(out: Path | str | None, param: str = "out") -> Path | None:
         return None
     if str(out) == "":
         raise StoreError(f"{param} '': an empty path names no file", param=param)
-    out = Path(out).expanduser()
+    out = check_path(Path(out).expanduser(), param, param)
     if out.is_dir():
         raise StoreError(f"{param} {out}: is a folder; give a file name (e.g. {out / 'winds.nc'})", param=param)
     for p in out.parents:

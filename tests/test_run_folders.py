@@ -115,3 +115,24 @@ def test_evaluate_into_its_training_folder_and_report_into_a_run_folder_are_refu
     assert refused(other, "holds a finished report of another command", "resamples"), other.output
     into_report = invoke("baseline", *T, "--out", rep_dir)
     assert refused(into_report, "report"), into_report.output
+
+
+# ---- defect 10a/10b: a home or --out the system cannot use says so in words ---------------------------------------
+def test_a_too_long_or_dangling_home_and_a_too_long_out_name_the_variable_and_the_problem(tmp_path, monkeypatch):
+    long = "/tmp/" + "/".join(["d" * 250] * 17)  # 4,271 bytes, each name allowed
+    monkeypatch.setenv("RLHAB_HOME", long)
+    result = invoke("baseline", *T)
+    assert result.exit_code == 2 and result.output.strip().startswith("error: RLHAB_HOME /tmp/ddd") and "the path is 4,271 bytes long; at most 4,096" in result.output
+    assert len(result.output) < 300
+    link = tmp_path / "home"
+    link.symlink_to(tmp_path / "gone")
+    monkeypatch.setenv("RLHAB_HOME", str(link))
+    result = invoke("baseline", *T)
+    assert result.exit_code == 2 and f"RLHAB_HOME {link}: is a dangling symbolic link (it points to {tmp_path / 'gone'}" in result.output
+    monkeypatch.setenv("RLHAB_HOME", str(tmp_path / "h"))
+    for cmd in (["baseline", *T], ["report", "--compare", "baseline"], ["sweep", "--seeds", "0", "--address", "none"]):
+        result = invoke(*cmd, "--out", long)
+        assert result.exit_code == 2 and result.output.strip().startswith("error: --out /tmp/ddd") and "4,271 bytes long" in result.output, cmd
+        result = invoke(*cmd, "--out", tmp_path / ("n" * 300))
+        assert result.exit_code == 2 and "a folder or file name in the path is 300 bytes long; at most 255" in result.output, cmd
+    assert not (tmp_path / "h").exists()

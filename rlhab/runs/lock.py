@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Iterator
 
 from rlhab.errors import StoreError
-from rlhab.store import make_dir
+from rlhab.store import check_path, make_dir
 
 LOCK_FILE = ".lock"
 
@@ -72,7 +72,7 @@ def check_out_dir(out: Path | str | None, param: str = "out_dir") -> Path | None
         return None
     if str(out) == "":
         raise StoreError(f"{param} '': an empty path is not a folder (use . for this one)", param=param)
-    out = Path(out).expanduser()
+    out = check_path(Path(out).expanduser(), param, param)
     for p in (out, *out.parents):
         if p.exists():
             if not p.is_dir():
