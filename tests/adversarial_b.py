@@ -183,7 +183,13 @@ def resume() -> list[str]:
 
 
 def evaluate(ck: str = "best") -> list[str]:
-    return ["evaluate", "--run", str(train_dir), "--checkpoint", ck, "--episodes", "1", "--out", str(ROOT / "ev")]
+    """An evaluation into a folder of its own (a damaged checkpoint is another command's, whose
+    folder the ownership check would refuse)."""
+    EV_DIRS.append(ROOT / f"ev{len(EV_DIRS)}")
+    return ["evaluate", "--run", str(train_dir), "--checkpoint", ck, "--episodes", "1", "--out", str(EV_DIRS[-1])]
+
+
+EV_DIRS: list[Path] = []
 
 
 def damage_checkpoint(name: str, change) -> None:

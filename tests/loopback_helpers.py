@@ -129,3 +129,31 @@ def listening_addresses(root_pid: int) -> list[str]:
                 ip = getattr(ip, "ipv4_mapped", None) or ip  # ::ffff:127.0.0.1 is 127.0.0.1
                 found.append(f"{ip}:{int(hex_port, 16)}")
     return found
+
+
+def closed_port() -> int:
+    """A port on 127.0.0.1 that nothing listens on (bound, then closed)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class UnansweredPort:
+    """A listener on 127.0.0.1 whose accept queue is full, so a new connection's handshake is never
+    answered and connect() waits for its timeout: a head that hangs, without leaving the machine."""
+
+    def __enter__(self) -> int:
+        self.srv = socket.socket()
+        self.srv.bind(("127.0.0.1", 0))
+        self.srv.listen(0)
+        port = self.srv.getsockname()[1]
+        self.fillers = [socket.socket() for _ in range(3)]
+        for c in self.fillers:
+            c.setblocking(False)
+            c.connect_ex(("127.0.0.1", port))
+        return port
+
+    def __exit__(self, *exc) -> None:
+        for c in self.fillers:
+            c.close()
+        self.srv.close()

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import tempfile
 import time
 from pathlib import Path
@@ -16,6 +15,7 @@ import pytest
 from typer.testing import CliRunner
 
 import rlhab.baseline.run as baseline_run
+from loopback_helpers import UnansweredPort, closed_port
 from rlhab.cli.main import app
 from rlhab.errors import RlhabError
 from rlhab.store import Store
@@ -141,29 +141,18 @@ def test_ray_address_from_the_environment_is_checked_and_named(tmp_path, monkeyp
 
 
 def test_a_closed_port_and_a_head_that_never_answers_are_refused_within_the_timeout(tmp_path):
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        closed = s.getsockname()[1]  # nothing listens once the socket is closed
+    closed = closed_port()
     t0 = time.perf_counter()
     result = CliRunner().invoke(app, ["sweep", *TINY, "--seeds", "0", "--jobs", "baseline", "--address", f"127.0.0.1:{closed}",
                                       "--out", str(tmp_path / "s")])  # fmt: skip
     assert one_line_exit_2(result, f"--address 127.0.0.1:{closed}: cannot reach a Ray head there (Connection refused)"), result.output
     assert time.perf_counter() - t0 < 10 and not (tmp_path / "s").exists()
-    with socket.socket() as srv:  # a listener whose queue is full drops the handshake: connect() waits
-        srv.bind(("127.0.0.1", 0))
-        srv.listen(0)
-        port = srv.getsockname()[1]
-        fillers = [socket.socket() for _ in range(3)]
-        for c in fillers:
-            c.setblocking(False)
-            c.connect_ex(("127.0.0.1", port))
+    with UnansweredPort() as port:
         time.sleep(0.2)
         t0 = time.perf_counter()
         with pytest.raises(RlhabError, match=r"no answer within 0.5 s"):
             check_reachable(Address("cluster", "127.0.0.1", port), timeout_s=0.5)
         assert time.perf_counter() - t0 < 3
-        for c in fillers:
-            c.close()
 
 
 # ---- defect 9c: Ray's folders never take a non-ASCII path ------------------------------------------------------------

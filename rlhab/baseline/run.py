@@ -11,7 +11,7 @@ from rlhab.controllers import make_controller
 from rlhab.metrics import DEFAULT_GRID_KM, check_grid_km, episode_metrics, summarize_rows
 from rlhab.profile import MAX_BATCH, MAX_EPISODES, check_int, check_seed
 from rlhab.rollout import rollout
-from rlhab.runs import check_out_dir, owned_folder, partial_dir, profile_digest, write_run
+from rlhab.runs import check_out_dir, check_claim, owned_folder, partial_dir, profile_digest, write_run
 from rlhab.store import Store
 from rlhab.winds import load_winds
 
@@ -48,11 +48,12 @@ def run_baseline(
     check_grid_km(grid_km, profile.region.coverage_radius_km)
     seed = check_seed(profile.seed if seed is None else seed)
     out_dir = check_out_dir(out_dir)
+    command = {"profile_sha256": profile_digest(profile), "seed": seed, "episodes": episodes, "grid_km": float(grid_km)}
+    check_claim(out_dir, "baseline", command, "out_dir")  # refused before the winds are read
     store = store or Store.default()
     if winds is None:
         winds = load_winds(profile, store)
     run_dir = out_dir if out_dir is not None else store.new_run_dir("baseline", Path(profile.name).stem)
-    command = {"profile_sha256": profile_digest(profile), "seed": seed, "episodes": episodes, "grid_km": float(grid_km)}
     with owned_folder(run_dir, "baseline", command, "out_dir"):
         if started is not None:
             started(run_dir, episodes * profile.episode.steps)

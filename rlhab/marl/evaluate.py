@@ -22,7 +22,7 @@ from rlhab.metrics import DEFAULT_GRID_KM, check_grid_km, episode_metrics, summa
 from rlhab.observe_set import SetObservation, own_size
 from rlhab.profile import MAX_BATCH, MAX_EPISODES, check_int, check_seed, load_profile
 from rlhab.rollout import rollout
-from rlhab.runs import CHECKPOINTS, check_out_dir, existing_checkpoint, owned_folder, partial_dir, profile_digest, read_profile, write_run
+from rlhab.runs import CHECKPOINTS, check_out_dir, existing_checkpoint, check_claim, owned_folder, partial_dir, profile_digest, read_profile, write_run
 from rlhab.store import Store, sha256_file
 from rlhab.winds import load_winds
 
@@ -72,12 +72,13 @@ def evaluate_run(
     policy = QMIXPolicy.from_checkpoint(sd, device)
     check_policy_fits(policy, sd, trained, profile, train_dir)
     seed = check_seed(profile.seed if seed is None else seed)
-    store = store or Store.default()
-    winds = load_winds(profile, store)
-    run_dir = out_dir if out_dir is not None else store.new_run_dir("evaluate", Path(profile.name).stem)
     ck_sha256 = sha256_file(ck_path)
     command = {"profile_sha256": profile_digest(profile), "checkpoint_sha256": ck_sha256, "seed": seed, "episodes": episodes,
                "grid_km": float(grid_km), "device": device}  # fmt: skip
+    check_claim(out_dir, "evaluate", command, "out_dir")  # refused before the winds are read
+    store = store or Store.default()
+    winds = load_winds(profile, store)
+    run_dir = out_dir if out_dir is not None else store.new_run_dir("evaluate", Path(profile.name).stem)
     with owned_folder(run_dir, "evaluate", command, "out_dir"):
         t0 = time.perf_counter()
         observe = SetObservation(profile) if sd["config"].get("agent_net", "mlp") == "set" else None

@@ -25,7 +25,7 @@ from rlhab.marl.set_vec import coverage_vec_env
 from rlhab.marl.vec import EVAL_SEED_OFFSET, TRAIN_SEED_OFFSET
 from rlhab.profile import STEPS_MAX, Profile, check_int, check_seed, load_profile
 from rlhab.runs import (
-    TRAIN_KIND, MetricsLog, check_out_dir, checkpoint_path, create_train_folder, open_train_folder, owned_folder, peak_rss_mb,
+    TRAIN_KIND, MetricsLog, check_out_dir, checkpoint_path, check_claim, create_train_folder, open_train_folder, owned_folder, peak_rss_mb,
     profile_digest, run_header,
     tb_dir, write_train_meta,
 )
@@ -97,14 +97,15 @@ def train_run(
     set_torch_threads(threads)  # 1 unless asked: never oversubscribes shared cores
     store = store or Store.default()
     if resume is not None:
-        run_dir = check_out_dir(resume, "resume")
+        run_dir, command = check_out_dir(resume, "resume"), None
     else:
         out = check_out_dir(out, "out")
         profile = load_profile(profile)
         cfg = QMIXConfig.from_profile(profile, seed=seed, device=device, total_steps=steps)
+        command = {"profile_sha256": profile_digest(profile), "seed": cfg.seed, "device": device}
+        check_claim(out, TRAIN_KIND, command, "out")  # refused before the winds are read
         winds = winds if winds is not None else load_winds(profile, store)  # a wind error leaves no folder behind
         run_dir = out if out is not None else store.new_run_dir("train", Path(profile.name).stem)
-    command = None if resume is not None else {"profile_sha256": profile_digest(profile), "seed": cfg.seed, "device": device}
     with owned_folder(run_dir, TRAIN_KIND, command, "resume" if resume is not None else "out"):
         if resume is not None:
             profile, cfg, ckpt, meta_prev = _reopen(run_dir, seed, steps, device)

@@ -36,7 +36,7 @@ from rlhab.report.select import Selection, Team, select_runs
 from rlhab.report.tables import (
     PAIRED_COLUMNS, SUMMARY_COLUMNS, DisplayTable, display_tables, episode_rows, paired_rows, summary_rows,
 )
-from rlhab.runs import check_out_dir, claim_folder, csv_text, owned_folder
+from rlhab.runs import check_claim, check_out_dir, csv_text, owned_folder
 from rlhab.store import Store, atomic_write_bytes, atomic_write_json, atomic_write_text, new_stamped_dir, utc_now
 from rlhab.sweep.state import load_sweep
 
@@ -240,8 +240,7 @@ def compare_report(
     out_dir = check_out_dir(out_dir)
     command = {"runs": [_spec_key(s) for s in run_specs or []], "sweep": None if sweep is None else _spec_key(str(sweep)),
                "reference": reference, "shown_episodes": shown_episodes, "resamples": resamples, "seed": seed, "grid_km": grid_km}  # fmt: skip
-    if out_dir is not None and out_dir.is_dir():
-        claim_folder(out_dir, "report", command, "out_dir", write=False)  # refused before any work; claimed when written
+    check_claim(out_dir, "report", command, "out_dir")  # refused before any work; claimed when written
     progress = progress or (lambda stage: None)
     progress("reading runs")
     trial_specs, unfinished = sweep_run_specs(sweep) if sweep is not None else ([], [])

@@ -15,7 +15,7 @@ from rlhab.runs.episodes import (
 )
 from rlhab.runs.find import find_runs, find_train_runs, load_any, resolve_run_dir
 from rlhab.runs.lock import LOCK_FILE, check_out_dir, folder_lock
-from rlhab.runs.owner import OWNER_FILE, claim_folder, owned_folder, profile_digest
+from rlhab.runs.owner import OWNER_FILE, check_claim, claim_folder, owned_folder, profile_digest
 from rlhab.runs.meta import KINDS, SCHEMA, RunMeta, read_meta, read_profile, run_header, write_meta
 from rlhab.runs.train import (
     CHECKPOINTS, METRICS_COLUMNS, TRAIN_KIND, MetricsLog, TrainRun, checkpoint_path, create_train_folder,
@@ -24,7 +24,7 @@ from rlhab.runs.train import (
 
 __all__ = [
     "CHECKPOINTS", "EPISODE_KINDS", "KINDS", "LOCK_FILE", "METRICS_COLUMNS", "OWNER_FILE", "PARTIAL_DIR", "SCHEMA", "TRAIN_KIND",
-    "MetricsLog", "Run", "RunMeta", "TrainRun", "check_out_dir", "checkpoint_path", "claim_folder", "create_train_folder", "csv_text",
+    "MetricsLog", "Run", "RunMeta", "TrainRun", "check_claim", "check_out_dir", "checkpoint_path", "claim_folder", "create_train_folder", "csv_text",
     "existing_checkpoint", "find_runs", "folder_lock", "find_train_runs", "load_any", "load_run", "load_train_run",
     "open_train_folder", "owned_folder", "partial_dir", "profile_digest", "peak_rss_mb", "read_meta", "read_profile", "read_train_metrics", "resolve_run_dir",
     "run_header", "tb_dir", "trajectories_dataset", "trajectories_from_dataset", "write_meta", "write_run",

@@ -96,6 +96,13 @@ def claim_folder(folder: Path, kind: str, command: dict[str, Any] | None, param:
         atomic_write_json(folder / OWNER_FILE, {"kind": kind, "command": _as_json(command)})
 
 
+def check_claim(folder: Path | None, kind: str, command: dict[str, Any] | None, param: str) -> None:
+    """`claim_folder` without writing, for an existing folder: a job's refusal before its work
+    (reading winds, computing a report); it claims the folder when it starts writing."""
+    if folder is not None and Path(folder).is_dir():
+        claim_folder(folder, kind, command, param, write=False)
+
+
 @contextlib.contextmanager
 def owned_folder(folder: Path, kind: str, command: dict[str, Any] | None, param: str) -> Iterator[Path]:
     """`folder_lock` and `claim_folder` together: the folder, locked and this command's, for the block."""
