@@ -7,6 +7,9 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -20,7 +23,7 @@ from rlhab.cli.main import app
 from rlhab.errors import RlhabError
 from rlhab.store import Store
 from rlhab.sweep.address import Address, check_reachable, parse_address
-from rlhab.sweep.execute import _ray_dir
+from rlhab.sweep.execute import _ray_dir, ray_available
 from rlhab.sweep.spec import MAX_TRIALS, make_spec, spec_from_arguments
 from rlhab.sweep.state import EVENTS_FILE, SWEEP_FILE, load_sweep, open_sweep
 
@@ -170,3 +173,19 @@ def test_ray_folders_of_a_non_ascii_store_move_to_the_temp_folder(tmp_path):
             _ray_dir(store, "ray", 40)
         finally:
             tempfile.tempdir = old
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not ray_available(), reason="Ray is not installed (pip install 'rlhab[ray]')")
+def test_a_ray_sweep_runs_with_a_short_non_ascii_store_path(embedded_store_root, tmp_path):
+    home = Path(tempfile.mkdtemp(prefix="rlhab-ü-"))  # under 40 characters: Ray's temp folder would sit in the store
+    try:
+        shutil.copytree(embedded_store_root / "datasets", home / "datasets")
+        env = {**os.environ, "RLHAB_HOME": str(home), "OMP_NUM_THREADS": "1"}
+        env.pop("RAY_ADDRESS", None)
+        proc = subprocess.run([str(Path(sys.executable).with_name("rlhab")), "sweep", *TINY, "--jobs", "baseline", "--seeds", "0",
+                               "--workers", "1", "--out", str(home / "s")], env=env, capture_output=True, text=True, timeout=600)  # fmt: skip
+        assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
+        assert [t.status for t in load_sweep(home / "s").trials] == ["done"]
+    finally:
+        shutil.rmtree(home, ignore_errors=True)
