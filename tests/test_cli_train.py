@@ -100,7 +100,7 @@ def test_resume_refuses_a_new_profile_and_an_occupied_out(shared_winds, tmp_path
         r1 = CliRunner().invoke(app, ["train", "--resume", str(out), "--profile", given])
         assert r1.exit_code == 2 and "leave out --profile" in r1.output
     r2 = CliRunner().invoke(app, ["train", *tiny_set_args(), "--out", str(out)])
-    assert r2.exit_code == 2 and f"{out}: already holds a run" in " ".join(r2.output.split())
+    assert r2.exit_code == 2 and f"{out}: holds a finished train run of another command" in " ".join(r2.output.split())
 
 
 def _spawn(home: Path, out: Path, *extra: str) -> subprocess.Popen:

@@ -42,7 +42,7 @@ def test_every_figure_is_written_as_png_and_svg(built):
         assert (out / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
         assert ET.parse(out / f"{name}.svg").getroot().tag.endswith("svg"), name
     assert built[3].skipped == []
-    assert not list(out.glob(".*"))  # no temporary files left behind
+    assert [p.name for p in out.glob(".*")] == [".owner.json"]  # the folder's claim, and no temporary files left behind
     manifest = read_json(out / "report.json")
     assert manifest["figures"] == FIGURES and manifest["issues"] == [] and manifest["missing"] == []
     assert [t["runs"] for t in manifest["teams"]] == [
