@@ -41,6 +41,7 @@ import numpy as np
 from rlhab.controllers.greedy import VoronoiController, action_toward, heading_miss_rad
 from rlhab.regions import build_region
 from rlhab.observe import Observed
+from rlhab.profile.limits import plan_chunks
 from rlhab.sim import ASCEND, DESCEND
 from rlhab.views import ForecastView
 from rlhab.winds import ColumnCache
@@ -59,7 +60,7 @@ class LookaheadController:
         self.objective = cfg.objective
         self.interval_steps = cfg.replan_interval_steps
         self.plan_step_s = cfg.plan_step_s
-        self.horizon_steps = max(1, round(cfg.horizon_h * 3600.0 / cfg.plan_step_s))
+        self.horizon_steps = cfg.plan_steps()
         self.segments = cfg.segments
         self.altitudes = cfg.altitudes
         self.region = build_region(profile.region)  # circle or polygon, with its no-fly zones
@@ -108,13 +109,16 @@ class LookaheadController:
         j = np.clip(j, 0, self.horizon_steps - 1)
         return np.take_along_axis(self._plan, np.broadcast_to(j[:, None, :], self._plan.shape), axis=-1)
 
-    # ---- planning -------------------------------------------------------------------------
-    def candidates(self, view: ForecastView, waypoints: np.ndarray, flown: np.ndarray | None) -> np.ndarray:
+    # ---- planning ----------------------------------------------------------------------------
+    def candidates(self, view: ForecastView, waypoints: np.ndarray, flown: np.ndarray | None, which=None, greedy_km=None) -> np.ndarray:
         """[E, A, C, H] target altitude per planning step: the rest of the plan flown (greedy's
         level at the first plan), the current altitude, greedy's level, then every sequence of
-        the evenly spaced altitudes, each held for H / S steps."""
-        miss = heading_miss_rad(view, waypoints[..., 0], waypoints[..., 1], self._columns)
-        greedy_km = view.levels_km[np.argmin(miss, axis=-1)]
+        the evenly spaced altitudes, each held for H / S steps. `which`: only those candidates,
+        a 1-D index [C'] ([E, A, C'] out) or one per balloon [E, A] ([E, A, H] out); `greedy_km`:
+        greedy's level [E, A] when already known."""
+        if greedy_km is None:
+            miss = heading_miss_rad(view, waypoints[..., 0], waypoints[..., 1], self._columns)
+            greedy_km = view.levels_km[np.argmin(miss, axis=-1)]
         E, A = view.x_km.shape
         H = self.horizon_steps
         hold = np.broadcast_to(np.stack([view.alt_km, greedy_km], axis=-1)[..., None], (E, A, 2, H))
@@ -122,16 +126,45 @@ class LookaheadController:
         grid = np.linspace(view.alt_min_km, view.alt_max_km, self.altitudes)
         seqs = np.array(list(itertools.product(grid, repeat=self.segments)))  # [K^S, S]
         seqs = seqs[:, np.minimum(np.arange(H) * self.segments // H, self.segments - 1)]  # [K^S, H]
-        return np.concatenate([flown[:, :, None], hold, np.broadcast_to(seqs, (E, A, *seqs.shape))], axis=2)
+        if which is None:
+            return np.concatenate([flown[:, :, None], hold, np.broadcast_to(seqs, (E, A, *seqs.shape))], axis=2)
+        which = np.asarray(which)
+        fixed = np.concatenate([flown[:, :, None], hold], axis=2)  # [E, A, 3, H]
+        if which.ndim == 2:  # one candidate per balloon
+            rows = seqs[np.maximum(which - 3, 0)]  # [E, A, H]
+            return np.where((which < 3)[..., None], np.take_along_axis(fixed, np.minimum(which, 2)[..., None, None], axis=2)[:, :, 0], rows)
+        lo = which[which < 3]
+        return np.concatenate([fixed[:, :, lo], np.broadcast_to(seqs[which[which >= 3] - 3], (E, A, int((which >= 3).sum()), H))], axis=2)
 
     def plan(self, view: ForecastView, waypoints: np.ndarray, flown: np.ndarray | None) -> np.ndarray:
-        """[E, A, H] the best candidate plan of each balloon (`waypoints` [E, A, 2], `flown` [E, A, H])."""
-        plans = self.candidates(view, waypoints, flown)
+        """[E, A, H] the best candidate plan of each balloon (`waypoints` [E, A, 2], `flown` [E, A, H]),
+        in chunks of episodes and plans that keep the arrays within PLAN_MEMORY_BYTES."""
+        E, A = view.x_km.shape
+        C = self.altitudes**self.segments + 3
+        rows, cols = plan_chunks(E, A, C, self.horizon_steps, self.objective == "team")
+        if rows >= E and cols >= C:  # all at once (today's defaults): the arrays as they always were
+            plans = self.candidates(view, waypoints, flown)
+            best = np.argmax(self._scores(view, plans, waypoints), axis=-1)  # first of equals: the plan flown now
+            return np.take_along_axis(plans, best[..., None, None], axis=2)[:, :, 0]
+        out = np.empty((E, A, self.horizon_steps))
+        for e0 in range(0, E, rows):
+            sel = np.zeros(E, dtype=bool)
+            sel[e0:e0 + rows] = True
+            sub, wp, fl = _subset(view, sel), waypoints[sel], None if flown is None else flown[sel]
+            score = np.empty((int(sel.sum()), A, C))
+            greedy_km = sub.levels_km[np.argmin(heading_miss_rad(sub, wp[..., 0], wp[..., 1], self._columns), axis=-1)]
+            for c0 in range(0, C, cols - 1):  # plan 0 (the plan flown) in every slice: the team scores against it
+                which = np.concatenate([[0], np.arange(max(c0, 1), min(c0 + cols - 1, C))])
+                score[:, :, which] = self._scores(sub, self.candidates(sub, wp, fl, which, greedy_km), wp)
+            out[sel] = self.candidates(sub, wp, fl, np.argmax(score, axis=-1), greedy_km)
+        return out
+
+    def _scores(self, view: ForecastView, plans: np.ndarray, waypoints: np.ndarray) -> np.ndarray:
+        """[E, A, C] the score of plans [E, A, C, H], summed over the planning steps."""
         score = np.zeros(plans.shape[:3])
         for x, y in predict(view, plans, self.plan_step_s):
             score += self._score(x, y, waypoints)
-        best = np.argmax(score, axis=-1)  # first of equals: the plan flown now
-        return np.take_along_axis(plans, best[..., None, None], axis=2)[:, :, 0]
+        return score
 
     def _score(self, x: np.ndarray, y: np.ndarray, waypoints: np.ndarray) -> np.ndarray:
         """[E, A, C] one planning step's score of candidate positions (x, y) [E, A, C]."""

@@ -19,6 +19,26 @@ MAX_YAML_DEPTH = 64
 MAX_LAYER_WIDTH = 8192
 MAX_EPISODES = 1_000_000  # episodes of one baseline or evaluate run (0..n-1 of a seed)
 MAX_BATCH = 4096  # episodes simulated at once
+MAX_PLAN_STEPS = 2880  # planning steps of one lookahead plan (horizon_h / plan_step_s): 48 h at 60 s
+PLAN_MEMORY_BYTES = 512 * 2**20  # the lookahead planner's arrays at once: episodes and plans are planned in chunks that fit
+
+
+def plan_bytes(agents: int, steps: int, team: bool) -> int:
+    """Bytes of the planner's arrays per episode and candidate plan, all its balloons: the plan
+    (8 per step), the positions, winds and scores of a step (measured: ~700 per balloon) and, for
+    the team objective, the distances to every teammate (24 per teammate)."""
+    return agents * (8 * steps + 768 + (24 * agents if team else 0))
+
+
+def plan_chunks(episodes: int, agents: int, plans: int, steps: int, team: bool) -> tuple[int, int]:
+    """(episodes, plans) the planner takes at once so that its arrays stay within PLAN_MEMORY_BYTES:
+    every plan of as many episodes as fit, else one episode's plans in slices (each with plan 0,
+    the plan flown, which the team objective scores against). Results do not depend on it."""
+    per = plan_bytes(agents, steps, team)
+    cols = max(2, PLAN_MEMORY_BYTES // per)
+    if cols >= plans:
+        return max(1, min(episodes, PLAN_MEMORY_BYTES // (per * plans))), plans
+    return 1, cols
 
 
 def check_int(param: str, value: Any, lo: int, hi: int) -> int:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import re
 from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
@@ -127,6 +128,20 @@ def _apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any], source:
     return data
 
 
+def _schema_keys(keys: list[str]) -> list[str]:
+    """`keys` up to the first that is not a field: the rest name a union's member types (pydantic's
+    ``tuple[float, ...]``), which are no key of the user's."""
+    model: Any = Profile
+    out = []
+    for k in keys:
+        fields = getattr(model, "model_fields", None)
+        if not fields or k not in fields:
+            break
+        out.append(k)
+        model = fields[k].annotation
+    return out
+
+
 def _field(keys: list[str]):
     """(section model holding keys[-1], its FieldInfo or None), or (None, None) off the schema."""
     model: type[BaseModel] = Profile
@@ -138,14 +153,26 @@ def _field(keys: list[str]):
     return model, model.model_fields.get(keys[-1]) if keys else None
 
 
+# pydantic's Python type names -> what a YAML author writes (number and integer already are words)
+_WORDS = {"tuple": "a list", "list": "a list", "string": "text", "dictionary": "a section (a mapping of keys)"}
+_VALID = re.compile(r"^Input should be a valid (\w+)\b")
+
+
+def _words(msg: str) -> str:
+    """'Input should be a valid tuple' -> 'must be a list': no Python type names in a refusal."""
+    m = _VALID.match(msg)
+    return f"must be {_WORDS[m.group(1)]}" if m and m.group(1) in _WORDS else msg
+
+
 def _describe(err: ValidationError, data: Mapping[str, Any], source: str) -> str:
     first = err.errors()[0]
-    keys = [str(p) for p in first["loc"] if not isinstance(p, int)]
+    raw_keys = [str(p) for p in first["loc"] if not isinstance(p, int)]
+    keys = raw_keys if first["type"] == "extra_forbidden" else _schema_keys(raw_keys)
     loc = shown(".".join(keys), quote=False)
     msg = first["msg"].removeprefix("Value error, ")
     source = shown(source, quote=False)
-    if not keys:  # a whole-profile check: its message names the keys itself
-        return f"profile {source}: {msg}"
+    if not keys or msg.startswith(f"{'.'.join(keys)}.") or msg.startswith(f"{'.'.join(keys)} "):
+        return f"profile {source}: {msg}"  # a whole-profile or section check: its message names the keys itself
     section, info = _field(keys)
     if first["type"] == "extra_forbidden":
         allowed = [k for k in section.model_fields if k != "name"] if section else []
@@ -160,6 +187,12 @@ def _describe(err: ValidationError, data: Mapping[str, Any], source: str) -> str
         if value is None:
             return f"profile {source}: {loc} is required"
         msg = "too few items"
+    if len(raw_keys) > len(keys):  # a union (e.g. region.no_fly: zones or a path): every member's words
+        same = [e for e in err.errors() if _schema_keys([str(p) for p in e["loc"] if not isinstance(p, int)]) == keys]
+        kinds = [k for k in dict.fromkeys(_words(e["msg"]) for e in same) if k.startswith("must be ")]
+        msg = " or ".join(kinds[:1] + [k.removeprefix("must be ") for k in kinds[1:]]) if kinds else _words(msg)
+    else:
+        msg = _words(msg)
     if len(first["loc"]) > len(keys) and info is not None and info.description:
         msg += f" (expected {info.description})"
     return f"profile {source}: {loc} = {shown(value)} is not allowed: {msg}"

@@ -5,10 +5,12 @@ from __future__ import annotations
 from typing import Any, Literal, get_args
 
 import numpy as np
+import shapely
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_serializer, model_validator
 
-from rlhab.profile.limits import MAX_LAYER_WIDTH, STEPS_MAX, Seed
+from rlhab.errors import shown
+from rlhab.profile.limits import MAX_LAYER_WIDTH, MAX_PLAN_STEPS, STEPS_MAX, Seed
 from rlhab.geometry.frame import KM_PER_DEG
 from rlhab.regions import build_region
 from rlhab.regions import parse as region_parse
@@ -30,12 +32,22 @@ class _Section(BaseModel):
         return v
 
 
+class RecordedFile(_Section):
+    """A GeoJSON file's polygons as read when the profile was loaded (`rlhab.regions.parse.geojson_record`):
+    what a run flies, so its folder never needs the file again and runs pair by content, not path."""
+
+    path: str = Field(description="the path as given (relative paths: to the working directory of the load)")
+    sha256: str = Field(pattern="^[0-9a-f]{64}$", description="sha256 of `geometry`")
+    geometry: str = Field(description="the file's polygons as canonical GeoJSON text")
+
+
 class Region(_Section):
     """The coverage region: a circle centred on the team goal, or a polygon (`rlhab.regions`).
 
     The centre is the frame's origin for both. A polygon comes from `polygon` ([lat, lon]
     vertices) or `geojson` (a file's Polygon or MultiPolygon, holes allowed); `no_fly` (a list
-    of [lat, lon] polygons, or a GeoJSON path) are zones balloons should keep out of.
+    of [lat, lon] polygons, or a GeoJSON path) are zones balloons should keep out of. A file is
+    read once, into `geojson_file` / `no_fly_file` (its content and sha256), which is what is flown.
     """
 
     name: str = Field("sw-us", description="named region (data box for fetch-era5 / synthetic winds)")
@@ -46,33 +58,41 @@ class Region(_Section):
     sensor_radius_km: float = Field(50.0, gt=0.0, le=2000.0)
     polygon: tuple[tuple[float, float], ...] | None = Field(None, description="[lat, lon] vertices (shape: polygon)")
     geojson: str | None = Field(None, min_length=1, description="GeoJSON Polygon/MultiPolygon file (shape: polygon)")
-    no_fly: tuple[tuple[tuple[float, float], ...], ...] | str | None = Field(None, description="no-fly zones: [lat, lon] polygons or a GeoJSON path")
+    no_fly: tuple[tuple[tuple[float, float], ...], ...] | str | None = Field(None, description="no-fly zones: a list of [lat, lon] polygons, or a GeoJSON file's path")
+    geojson_file: RecordedFile | None = Field(None, description="region.geojson's content as read at load (filled in, not written by hand)")
+    no_fly_file: RecordedFile | None = Field(None, description="region.no_fly's file content as read at load (filled in)")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _record_files(cls, data: Any) -> Any:
+        """Read each GeoJSON path once into its record; a record of the same path (a run folder's
+        profile.yaml) is used as it is, its sha256 checked, and the file is not read."""
+        if not isinstance(data, dict):
+            return data
+        data = dict(data)
+        for key in ("geojson", "no_fly"):
+            data[f"{key}_file"] = _recorded(key, data.get(key), data.get(f"{key}_file"))
+        return data
 
     @field_validator("polygon")
     @classmethod
-    def _polygon(cls, v):
+    def _polygon(cls, v, info: ValidationInfo):
         if v is not None:
-            region_parse.polygon_from_latlon(v)
-        return v
-
-    @field_validator("geojson")
-    @classmethod
-    def _geojson(cls, v):
-        if v is not None:
-            region_parse.read_geojson(v)
+            region_parse.polygon_from_latlon(v, info.data.get("center_lon"))
         return v
 
     @field_validator("no_fly")
     @classmethod
-    def _no_fly(cls, v):
-        region_parse.no_fly_lonlat(v)
+    def _no_fly(cls, v, info: ValidationInfo):
+        if not isinstance(v, str):  # a path's zones are checked with its record (Region.check)
+            region_parse.no_fly_lonlat(v, info.data.get("center_lon"))
         return v
 
     @model_serializer(mode="wrap")
     def _plain_circle(self, handler):
         """A circle without zones writes only its 0.1.0 keys, so its profile.yaml stays byte-identical."""
         data = handler(self)
-        for key in ("polygon", "geojson", "no_fly"):
+        for key in ("polygon", "geojson", "no_fly", "geojson_file", "no_fly_file"):
             if data.get(key) is None:
                 data.pop(key, None)
         if data.get("shape") == "circle":
@@ -82,19 +102,25 @@ class Region(_Section):
         return data
 
     def check(self) -> None:
-        """Cross-key checks (the profile reports them): a polygon's source, its size, free area."""
+        """Cross-key checks (the profile reports them): a polygon's source, its size, the vertices of
+        all its geometry together, its free area and the start sampler's odds."""
         if self.shape == "circle" and (self.polygon is not None or self.geojson is not None):
             raise ValueError("region.polygon and region.geojson need region.shape: polygon")
+        outline = None
+        source = "region.coverage_radius_km"
         if self.shape == "polygon":
             if (self.polygon is None) == (self.geojson is None):
                 raise ValueError("region.shape: polygon needs exactly one of region.polygon ([lat, lon] vertices) or region.geojson (a file)")
-            extent = region_parse.max_extent_km(region_parse.outline_lonlat(self), self.center_lat, self.center_lon)
+            source = "region.polygon" if self.polygon is not None else "region.geojson"
+            outline = _named(source, region_parse.outline_lonlat, self)
+            extent = region_parse.max_extent_km(outline, self.center_lat, self.center_lon)
             if extent > 2000.0:
-                raise ValueError(f"region.polygon reaches {extent:,.0f} km from the centre (region.center_lat/lon): at most 2,000 km is allowed")
-        try:
-            build_region(self)
-        except ValueError as err:
-            raise ValueError(f"region.no_fly: {err}") from None
+                raise ValueError(f"{source} reaches {extent:,.0f} km from the centre (region.center_lat/lon): at most 2,000 km is allowed")
+        zones = _named("region.no_fly", region_parse.section_no_fly, self)
+        total = region_parse.vertex_count(outline) + region_parse.vertex_count(zones)
+        if total > region_parse.MAX_VERTICES:
+            raise ValueError(f"the region's outline and no-fly zones have {total:,} vertices together: at most {region_parse.MAX_VERTICES:,}")
+        _named("region.no_fly" if zones is not None else source, build_region, self)
 
     def latlon_bounds(self) -> tuple[float, float, float, float]:
         """(south, north, west, east) in degrees that the winds must cover (west/east in [-180, 180))."""
@@ -103,8 +129,8 @@ class Region(_Section):
             dlat = self.coverage_radius_km / KM_PER_DEG
             dlon = self.coverage_radius_km / (KM_PER_DEG * np.cos(np.deg2rad(self.center_lat)))
             return self.center_lat - dlat, self.center_lat + dlat, clon - dlon, clon + dlon
-        west, south, east, north = region_parse.outline_lonlat(self).bounds
-        shift = -360.0 if west >= 180.0 else 0.0  # vertices may be given in 0..360 degrees east
+        west, south, east, north = region_parse.outline_lonlat(self).bounds  # within 180 degrees of the centre
+        shift = -360.0 if west >= 180.0 else 360.0 if west < -180.0 else 0.0  # into [-180, 180) where the west edge allows
         return south, north, west + shift, east + shift
 
     def describe(self) -> str:
@@ -112,6 +138,27 @@ class Region(_Section):
             return f"the coverage circle ({self.coverage_radius_km:g} km around {self.center_lat:g}, {self.center_lon:g})"
         s, n, w, e = self.latlon_bounds()
         return f"the coverage polygon (lat {s:.2f}..{n:.2f}, lon {w:.2f}..{e:.2f})"
+
+
+def _recorded(key: str, path: Any, record: Any) -> dict | None:
+    """The record of region.<key> when it is a path: `record` if it records that path (sha256 checked), else the file read."""
+    if not isinstance(path, str) or not path:
+        return None  # a record without its path is stale: dropped
+    if isinstance(record, BaseModel):
+        record = record.model_dump()
+    if isinstance(record, dict) and record.get("path") == path:
+        if not isinstance(record.get("geometry"), str) or region_parse.sha256_text(record["geometry"]) != record.get("sha256"):
+            raise ValueError(f"region.{key}_file: its geometry does not match its sha256 (edited or corrupt); remove region.{key}_file to read {shown(path)} again")
+        return record
+    return _named(f"region.{key} = {shown(path)} is not allowed", region_parse.geojson_record, path)
+
+
+def _named(what: str, fn, *args):
+    """fn(*args), its ValueError (or a GEOS failure) reworded as one line naming `what`."""
+    try:
+        return fn(*args)
+    except (ValueError, shapely.errors.GEOSException) as err:
+        raise ValueError(f"{what}: {err}") from None
 
 
 class Episode(_Section):
@@ -196,7 +243,18 @@ class LookaheadSection(_Section):
             raise ValueError(
                 f"altitudes ** segments = {self.altitudes**self.segments} plans per balloon is too many (at most 4096)"
             )
+        steps = self.horizon_h * 3600.0 / self.plan_step_s  # a float: 1e-300 s gives inf, not an overflow
+        if not steps < MAX_PLAN_STEPS + 0.5:
+            raise ValueError(
+                f"baseline.lookahead.plan_step_s = {self.plan_step_s:g} is not allowed: horizon_h / plan_step_s = {steps:,.0f} "
+                f"planning steps per plan, at most {MAX_PLAN_STEPS:,} (for horizon_h {self.horizon_h:g}: plan_step_s of at least "
+                f"{self.horizon_h * 3600.0 / MAX_PLAN_STEPS:.3g} s)"
+            )
         return self
+
+    def plan_steps(self) -> int:
+        """Planning steps of one plan: horizon / plan step, at least 1 (at most MAX_PLAN_STEPS)."""
+        return max(1, round(self.horizon_h * 3600.0 / self.plan_step_s))
 
 
 class BaselineSection(_Section):

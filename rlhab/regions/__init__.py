@@ -32,7 +32,7 @@ import numpy as np
 import shapely
 
 from rlhab.geometry.frame import latlon_to_xy
-from rlhab.regions.parse import no_fly_lonlat, outline_lonlat
+from rlhab.regions.parse import outline_lonlat, section_no_fly
 from rlhab.regions.region import CircleRegion, PolygonRegion, Region
 
 
@@ -50,7 +50,7 @@ def to_frame(geom_lonlat, lat0: float, lon0: float):
 def build_region(section) -> Region:
     """The region of a profile's (frozen, hashable) `region` section."""
     lat0, lon0 = float(section.center_lat), float(section.center_lon)
-    zones = no_fly_lonlat(section.no_fly)
+    zones = section_no_fly(section)
     no_fly = None if zones is None else to_frame(zones, lat0, lon0)
     if section.shape == "circle":
         return CircleRegion(section.coverage_radius_km, lat0, lon0, no_fly)

@@ -32,7 +32,23 @@ import shapely.ops
 from rlhab.geometry.polygon_cells import Domain, polygon_cell_outlines
 from rlhab.geometry.voronoi import cell_polygons
 
-_MAX_ROUNDS = 10_000  # rejection rounds before giving up on a region with (almost) no free area
+MIN_FREE_AREA_KM2 = 1.0  # a region (outside its no-fly zones) smaller than this is refused when built
+MIN_ACCEPTANCE = 1e-3  # the start sampler must keep at least this share of its draws (refused when built)
+_MAX_ROUNDS = 100_000  # rejection rounds; at MIN_ACCEPTANCE a point is still unplaced after them with odds e**-100
+_MAX_DRAW = 2**20  # points one rejection round of a polygon draws at most (16 MiB of x, y)
+
+
+def check_room(free_area_km2: float, acceptance: float, has_zones: bool) -> None:
+    """Refuse a region with (almost) no room, before anything samples it: too little free area, or a
+    start sampler that would keep too few of its draws (which only fails, or runs out of memory, later)."""
+    where = " outside its no-fly zones" if has_zones else ""
+    if not free_area_km2 >= MIN_FREE_AREA_KM2:
+        raise ValueError(f"the region has {free_area_km2:.3g} km2 of area{where}; at least {MIN_FREE_AREA_KM2:g} km2 is needed")
+    if not acceptance >= MIN_ACCEPTANCE:
+        raise ValueError(
+            f"the region's free area ({free_area_km2:,.3g} km2{where}) is {acceptance:.2g} of the area starts are drawn from; "
+            f"at least {MIN_ACCEPTANCE:g} is needed (a larger free area, or smaller no-fly zones)"
+        )
 
 
 class Region:
@@ -73,7 +89,7 @@ class Region:
                 return x, y
             x[bad], y[bad] = draw(rng, int(bad.sum()))
             bad = shapely.intersects_xy(self.no_fly, x, y)
-        raise ValueError("the region has (almost) no area outside its no-fly zones")
+        raise ValueError("the region has (almost) no area outside its no-fly zones")  # beyond check_room's odds
 
 
 class CircleRegion(Region):
@@ -89,7 +105,11 @@ class CircleRegion(Region):
         self.target_km = (0.0, 0.0)
         self.no_fly = no_fly
         self.bounds_km = (-self.radius_km, -self.radius_km, self.radius_km, self.radius_km)
-        self._free = None if no_fly is None else Domain(self.geometry.difference(no_fly))
+        self._free = None
+        if no_fly is not None:
+            free = self.geometry.difference(no_fly)
+            check_room(float(free.area), float(free.area) / self.area_km2, True)  # the disc's draws, redrawn in a zone
+            self._free = Domain(free)
 
     @property
     def geometry(self):
@@ -159,8 +179,9 @@ class PolygonRegion(Region):
         self.size_km = math.sqrt(self.area_km2 / math.pi)
         self.bounds_km = tuple(float(b) for b in geometry.bounds)
         free = geometry if no_fly is None else geometry.difference(no_fly)
-        if not free.area > 0:
-            raise ValueError("the region has no area outside its no-fly zones")
+        minx, miny, maxx, maxy = free.bounds if not free.is_empty else (0.0, 0.0, 0.0, 0.0)
+        box = (maxx - minx) * (maxy - miny)
+        check_room(float(free.area), float(free.area) / box if box > 0 else 0.0, no_fly is not None)  # bounding-box draws
         self._free = Domain(free)
         self.lloyd_domain = self._free
         self.free_area_km2 = float(free.area)
@@ -199,7 +220,7 @@ class PolygonRegion(Region):
         accept = self.free_area_km2 / max((maxx - minx) * (maxy - miny), 1e-300)
         xs, ys, have = [], [], 0
         for _ in range(_MAX_ROUNDS):
-            m = max(16, math.ceil(1.3 * (n - have) / accept))
+            m = min(max(16, math.ceil(1.3 * (n - have) / accept)), _MAX_DRAW)
             x = minx + (maxx - minx) * rng.random(m)
             y = miny + (maxy - miny) * rng.random(m)
             ok = shapely.intersects_xy(self._free.geom, x, y)

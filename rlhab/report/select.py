@@ -74,15 +74,42 @@ def _flat(data: Any, prefix: str = "") -> dict[str, Any]:
     return {prefix[:-1]: data}
 
 
-def env_settings(profile: Profile) -> dict[str, Any]:
-    """The profile keys that shape an episode, flattened ('episode.steps' -> 2880)."""
+RECORDED = ("geojson", "no_fly")  # region keys that may be a GeoJSON path, recorded as region.<key>_file
+
+
+def env_settings(profile: Profile, *, by_content: bool = True) -> dict[str, Any]:
+    """The profile keys that shape an episode, flattened ('episode.steps' -> 2880). A GeoJSON
+    file counts by its content (by_content: its record's sha256 in place of its path), never by the
+    path, which names different files from different folders; the records' own keys are left out."""
     data = profile.to_dict()
-    return _flat({k: data[k] for k in ENV_SECTIONS})
+    flat = _flat({k: data[k] for k in ENV_SECTIONS})
+    for key in RECORDED:
+        record = data["region"].get(f"{key}_file")
+        for part in ("path", "sha256", "geometry"):
+            flat.pop(f"region.{key}_file.{part}", None)
+        if record and by_content:
+            flat[f"region.{key}"] = f"sha256:{record['sha256']}"
+    return flat
 
 
-def profile_differences(a: Profile, b: Profile) -> list[tuple[str, Any, Any]]:
-    fa, fb = env_settings(a), env_settings(b)
+def profile_differences(a: Profile, b: Profile, *, by_content: bool = True) -> list[tuple[str, Any, Any]]:
+    fa, fb = env_settings(a, by_content=by_content), env_settings(b, by_content=by_content)
     return [(k, fa.get(k), fb.get(k)) for k in sorted(set(fa) | set(fb)) if fa.get(k) != fb.get(k)]
+
+
+def geometry_problem(a: Profile, b: Profile) -> str | None:
+    """One line when the two profiles' region geometry differs, naming the GeoJSON contents' sha256."""
+    fa, fb = env_settings(a), env_settings(b)
+    keys = [f"region.{k}" for k in RECORDED if fa.get(f"region.{k}") != fb.get(f"region.{k}")]
+    if not keys or not any(str(f.get(k, "")).startswith("sha256:") for k in keys for f in (fa, fb)):
+        return None
+
+    def digest(f: dict, k: str) -> str:
+        v = f.get(k)
+        return v[7:19] if isinstance(v, str) and v.startswith("sha256:") else repr(v)
+
+    said = ", ".join(f"{k} (sha256 {digest(fa, k)} vs {digest(fb, k)})" for k in keys)
+    return f"the region's geometry differs at {said}: the GeoJSON content is not the same"
 
 
 def _episode_span(rows: list[dict]) -> str:
@@ -101,7 +128,10 @@ def pairing_problems(ref: Run, other: Run) -> list[str]:
     problems = []
     if ref.profile.agents != other.profile.agents:
         problems.append(f"team sizes differ ({ref.profile.agents} vs {other.profile.agents})")
-    diffs = profile_differences(ref.profile, other.profile)
+    geometry = geometry_problem(ref.profile, other.profile)
+    if geometry:
+        problems.append(geometry)
+    diffs = [d for d in profile_differences(ref.profile, other.profile) if not geometry or d[0] not in {f"region.{k}" for k in RECORDED}]
     if diffs:
         shown = ", ".join(f"{k} ({a!r} vs {b!r})" for k, a, b in diffs[:3])
         more = f" and {len(diffs) - 3} more" if len(diffs) > 3 else ""
@@ -137,7 +167,7 @@ def _set_args(profile: Profile) -> list[str]:
     except RlhabError:
         return []
     out = []
-    for key, _, value in profile_differences(named, profile):
+    for key, _, value in profile_differences(named, profile, by_content=False):
         text = yaml.safe_dump(value, default_flow_style=True).strip().removesuffix("...").strip()
         out += ["--set", f"{key}={text}"]
     return out
