@@ -14,12 +14,14 @@ writes it atomically into the store with its manifest, or to a file.
 
 from __future__ import annotations
 
+import errno
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 
-from rlhab.errors import RlhabError, WindDataError
+from rlhab.errors import RlhabError, StoreError, WindDataError
 from rlhab.profile import Episode
 from rlhab.store import Store, atomic_path, validate_name
 from rlhab.winds.field import WindField
@@ -171,11 +173,37 @@ def write_dataset(
     encoding = {v: {"zlib": True, "complevel": 1} for v in ds.data_vars} if compress else None
     if out is not None:
         with atomic_path(Path(out)) as tmp:
-            ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
+            _write_netcdf(ds, tmp, Path(out).name, encoding)
         return Path(out)
     with store.new_dataset_file(name) as tmp:
-        ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
+        _write_netcdf(ds, tmp, f"dataset {name}", encoding)
         return store.register_dataset(name, tmp, manifest)
+
+
+DISK_FULL_BYTES = 16 * 2**20  # free space below this after a failed write: the disk is taken to be full
+
+
+def free_bytes(folder: Path) -> int | None:
+    """Bytes free to an unprivileged writer on the disk holding `folder` (None: unknown)."""
+    try:
+        st = os.statvfs(folder)
+    except (OSError, AttributeError):
+        return None
+    return st.f_bavail * st.f_frsize
+
+
+def _write_netcdf(ds: "xr.Dataset", tmp: Path, what: str, encoding=None) -> None:
+    """ds.to_netcdf(tmp), a failure as one line: netCDF4 reports a write that ran out of disk as
+    RuntimeError('NetCDF: HDF error'), without its errno, so the disk's free space tells."""
+    try:
+        ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
+    except (RuntimeError, OSError) as err:
+        free = free_bytes(tmp.parent)
+        if getattr(err, "errno", None) in (errno.ENOSPC, errno.EDQUOT) or (free is not None and free < DISK_FULL_BYTES):
+            raise StoreError(f"{tmp.parent}: the disk is full (No space left on device) while writing {what}; free some space and run again") from None
+        if isinstance(err, OSError):
+            raise  # atomic_path or the CLI names the file system's other failures
+        raise StoreError(f"{tmp.parent}: {what} cannot be written (the netCDF library failed: {str(err)[:80]})") from None
 
 
 # ---------------------------------------------------------------------------------------------
