@@ -245,8 +245,9 @@ class LookaheadSection(_Section):
             )
         steps = self.horizon_h * 3600.0 / self.plan_step_s  # a float: 1e-300 s gives inf, not an overflow
         if not steps < MAX_PLAN_STEPS + 0.5:
+            count = f"{steps:,.0f}" if steps < 1e12 else f"{steps:.3g}"
             raise ValueError(
-                f"baseline.lookahead.plan_step_s = {self.plan_step_s:g} is not allowed: horizon_h / plan_step_s = {steps:,.0f} "
+                f"baseline.lookahead.plan_step_s = {self.plan_step_s:g} is not allowed: horizon_h / plan_step_s = {count} "
                 f"planning steps per plan, at most {MAX_PLAN_STEPS:,} (for horizon_h {self.horizon_h:g}: plan_step_s of at least "
                 f"{self.horizon_h * 3600.0 / MAX_PLAN_STEPS:.3g} s)"
             )
