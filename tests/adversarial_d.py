@@ -85,6 +85,11 @@ def attempt(label: str, argv: list[str], check=lambda out: True, expect: str = "
     print(f"{outcome:16s} {peak_mb:7.0f} MB  {label}: {' '.join(last.split())[:170]}", flush=True)
 
 
+def fresh() -> Path:
+    """A run folder no attempt has used: one attempt's leftovers never decide another's outcome."""
+    return ROOT / f"run-{COUNTS['attempts']}"
+
+
 def absent(path: Path):
     return lambda out: not path.exists()
 
@@ -131,7 +136,7 @@ def plans() -> None:
     for setting in (["plan_step_s=0.01"], ["plan_step_s=1e-300"], ["horizon_h=48", "plan_step_s=1"], ["plan_step_s=0"],
                     ["plan_step_s=-5"], ["plan_step_s=nan"], ["plan_step_s=inf"], ["horizon_h=1e308"], ["horizon_h=48", "plan_step_s=59"],
                     ["altitudes=64", "segments=4"], ["altitudes=17", "segments=3"]):  # fmt: skip
-        out = ROOT / "plan-run"
+        out = fresh()
         sets = [a for s in setting for a in ("--set", f"baseline.lookahead.{s}")]
         attempt(f"lookahead {' '.join(setting)}", ["baseline", *TINY, "--controller", "lookahead", *sets, "--out", out], absent(out))
     attempt("lookahead horizon_h=48 plan_step_s=60 (the largest allowed)",
@@ -147,7 +152,7 @@ def no_room() -> None:
     for width in (1e-8, 1e-9):
         west = [[30, -110], [40, -110], [40, -106 - width], [30, -106 - width]]
         east = [[30, -106], [40, -106], [40, -100], [30, -100]]
-        out = ROOT / "room-run"
+        out = fresh()
         attempt(f"circle, zones leaving a {width:g} deg strip", ["baseline", *TINY, *CENTRE, "--set", f"region.no_fly={json.dumps([west, east])}", "--out", out], absent(out))
     big = [[-110, 30], [-100, 30], [-100, 40], [-110, 40], [-110, 30]]
     for km in (2, 10):  # 2 km: 4.7e-5 of the disc's draws are free, refused; 10 km: 1.4e-3, flown
@@ -159,12 +164,13 @@ def no_room() -> None:
                 absent(out) if km == 2 else lambda o: out.exists(), expect="refuse" if km == 2 else "ok")
     for size in (1e-9, 1e-6, 1e-3 / 2):
         tri = [[34, -106], [34, -106 + size], [34 + size, -106]]
-        out = ROOT / "room-run"
+        out = fresh()
         attempt(f"a polygon {size:g} deg across", ["baseline", *TINY, *POLY, "--set", f"region.polygon={json.dumps(tri)}", "--out", out], absent(out))
-    out = ROOT / "room-run"
+    out = fresh()
     square = [[33, -107], [33, -105], [35, -105], [35, -107]]
     attempt("a polygon and a zone covering it", ["baseline", *TINY, *POLY, "--set", f"region.polygon={json.dumps(square)}",
                                                  "--set", f"region.no_fly={json.dumps([[[32, -108], [32, -104], [36, -104], [36, -108]]])}", "--out", out], absent(out))  # fmt: skip
+    out = fresh()
     attempt("a circle and a zone covering it", ["baseline", *TINY, *CENTRE, "--set", f"region.no_fly={json.dumps([[[30, -110], [40, -110], [40, -100], [30, -100]]])}", "--out", out], absent(out))
 
 

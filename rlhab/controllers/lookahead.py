@@ -18,7 +18,9 @@ predicts where each plan would carry it over `horizon_h` hours:
                  miss the simulator's, forecast = truth, by 2.6 km median; 60 s steps: 2.5)
 
 Every candidate of every balloon of every episode is one element of [E, A, C] arrays, so a plan
-is one array pass per planning step. Scores (higher is better), averaged over the steps:
+is one array pass per planning step; where those arrays would pass PLAN_MEMORY_BYTES
+(`rlhab.profile.limits.plan_chunks`) the episodes, and then an episode's candidates, are taken in
+chunks (each slice with candidate 0, which the team objective scores against): the same numbers. Scores (higher is better), averaged over the steps:
 
     waypoint   -(d_waypoint / R + OUTSIDE_WEIGHT * outside), outside = beyond the region (R: its size)
     team       the paper's team reward (coverage and dispersion weights of the profile) of

@@ -153,7 +153,7 @@ def sha256_text(text: str) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
-@lru_cache(maxsize=32)
+@lru_cache(maxsize=8)
 def _read_record(path: str, mtime_ns: int, size: int) -> tuple[str, str]:
     if size > MAX_GEOJSON_BYTES:
         raise ValueError(f"is {size:,} bytes; a GeoJSON file may have at most {MAX_GEOJSON_BYTES:,}")
@@ -186,7 +186,7 @@ def geojson_record(path: str) -> dict[str, str]:
     return {"path": path, "sha256": digest, "geometry": body}
 
 
-@lru_cache(maxsize=32)
+@lru_cache(maxsize=8)
 def recorded_geometry(text: str, lon0: float | None = None, what: str = "GeoJSON polygon"):
     """The (multi)polygon of a record's canonical text in (lon, lat) degrees, longitudes within
     180 degrees of lon0, checked (several geometries are united, as a FeatureCollection's are)."""
