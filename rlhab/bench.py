@@ -147,7 +147,7 @@ def _bare_updates_per_s(cfg: QMIXConfig, venv, min_seconds: float) -> float:
     state, next_state = torch.rand(B, S, generator=gen), torch.rand(B, S, generator=gen)
     action, reward = torch.randint(0, venv.n_actions, (B, N, 1), generator=gen), torch.rand(B, 1, generator=gen)
     agent = AgentNet(D, N, venv.n_actions, cfg.hidden_sizes)
-    mixer = build_mixer(cfg.mixer, N, S, cfg.mixer_embed_dim)
+    mixer = build_mixer(cfg.mixer, N, S, cfg.mixer_embed_dim, cfg.hyper_activation, cfg.state_norm)
     target_agent, target_mixer = copy.deepcopy(agent), copy.deepcopy(mixer)
     params = [*agent.parameters(), *mixer.parameters()]
     opt = torch.optim.Adam(params, lr=cfg.lr)

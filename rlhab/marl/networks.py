@@ -5,6 +5,9 @@
     QMixer     Q_tot = f(Q_1..Q_N; s), monotonic in every Q_i (QMIX, Rashid et al. 2018):
                weights from hypernetworks of the global state s, made non-negative by abs();
                ELU hidden layer; a state-dependent bias V(s) through a 2-layer hypernet.
+               The hypernetworks' hidden activation (`qmix.hyper_activation`) and a LayerNorm of
+               the state ahead of them (`qmix.state_norm`) are settings: with ReLU on a state of
+               non-negative values most hidden units die in training (`rlhab.marl.diagnostics`).
     VDNMixer   Q_tot = sum_i Q_i (Sunehag et al. 2018): additive, cannot express synergy.
     NoMixer    the Q_i themselves (independent Q-learning, each agent its own TD target).
 
@@ -51,6 +54,25 @@ class AgentNet(nn.Module):
         return torch.cat([obs, ids.to(obs.dtype)], dim=-1)
 
 
+# the hypernetworks' hidden activation (`qmix.hyper_activation`); relu is the paper's
+HYPER_ACTIVATIONS: dict[str, Callable[[], nn.Module]] = {"relu": nn.ReLU, "leaky_relu": nn.LeakyReLU, "elu": nn.ELU}
+STATE_NORMS = ("none", "layernorm")  # what the state goes through before the hypernetworks (`qmix.state_norm`)
+
+
+def state_norm(kind: str, size: int) -> nn.Module:
+    """Identity (no parameters: a default mixer's state_dict is unchanged) or a LayerNorm of `size`
+    values, which centres the state so a hidden unit's pre-activation can change sign between states."""
+    if kind not in STATE_NORMS:
+        raise RlhabError(f"state_norm {kind!r} is not known (allowed: {', '.join(STATE_NORMS)})", param="state_norm")
+    return nn.LayerNorm(size) if kind == "layernorm" else nn.Identity()
+
+
+def hyper_activation(name: str) -> nn.Module:
+    if name not in HYPER_ACTIVATIONS:
+        raise RlhabError(f"hyper_activation {name!r} is not known (allowed: {', '.join(HYPER_ACTIVATIONS)})", param="hyper_activation")
+    return HYPER_ACTIVATIONS[name]()
+
+
 class QMixer(nn.Module):
     """Monotonic mixing: Q_tot = w2(s)^T elu(W1(s)^T q + b1(s)) + V(s), with W1, w2 >= 0.
 
@@ -58,9 +80,11 @@ class QMixer(nn.Module):
     matmul (`state_in`) and split, which is the same architecture at a third of the cost.
     """
 
-    def __init__(self, n_agents: int, state_size: int, embed_dim: int = 64, hypernet_dim: int = 64):
+    def __init__(self, n_agents: int, state_size: int, embed_dim: int = 64, hypernet_dim: int = 64,
+                 activation: str = "relu", norm: str = "none"):  # fmt: skip
         super().__init__()
         self.n_agents, self.embed_dim, self.hypernet_dim = n_agents, embed_dim, hypernet_dim
+        self.act, self.norm = hyper_activation(activation), state_norm(norm, state_size)
         # [hyper_w1 hidden | hyper_w2 hidden | V hidden | b1]
         self.state_in = nn.Linear(state_size, 2 * hypernet_dim + 2 * embed_dim)
         self.w1_out = nn.Linear(hypernet_dim, n_agents * embed_dim)
@@ -75,12 +99,18 @@ class QMixer(nn.Module):
         """The state's half of the mixing, (|W1| [B, N, E], b1 [B, 1, E], |w2| [B, E, 1], V [B, 1, 1]):
         the target mixer's can be computed ahead of its batch's update (`rlhab.marl.ahead`)."""
         B, H, E = state.shape[0], self.hypernet_dim, self.embed_dim
-        h = self.state_in(state)
-        h_w1, h_w2, h_v = torch.relu(h[:, : 2 * H + E]).split([H, H, E], dim=1)  # one relu for the three
+        h = self.state_in(self.norm(state))
+        h_w1, h_w2, h_v = self.act(h[:, : 2 * H + E]).split([H, H, E], dim=1)  # one activation for the three
         b1 = h[:, 2 * H + E :].view(B, 1, E)
         w1 = torch.abs(self.w1_out(h_w1)).view(B, self.n_agents, E)
         w2 = torch.abs(self.w2_out(h_w2)).view(B, E, 1)
         return w1, b1, w2, self.v_out(h_v).view(B, 1, 1)
+
+    def hidden_preacts(self, state: torch.Tensor) -> list[torch.Tensor]:
+        """The hypernetworks' hidden pre-activations [B, units] (W1's, w2's, V's), for the live-unit
+        diagnostic (`rlhab.marl.diagnostics`)."""
+        H, E = self.hypernet_dim, self.embed_dim
+        return list(self.state_in(self.norm(state))[:, : 2 * H + E].split([H, H, E], dim=1))
 
     def mix(self, q: torch.Tensor, terms: tuple[torch.Tensor, ...]) -> torch.Tensor:
         """Q_tot [B, 1] from q [B, N] and `hyper`'s terms."""
@@ -109,13 +139,14 @@ class NoMixer(VDNMixer):
 
 
 MIXERS: dict[str, Callable[..., nn.Module]] = {
-    "qmix": lambda n_agents, state_size, embed_dim: QMixer(n_agents, state_size, embed_dim),
-    "vdn": lambda n_agents, state_size, embed_dim: VDNMixer(),
-    "none": lambda n_agents, state_size, embed_dim: NoMixer(),
+    "qmix": lambda n_agents, state_size, embed_dim, **hyper: QMixer(n_agents, state_size, embed_dim, **hyper),
+    "vdn": lambda n_agents, state_size, embed_dim, **hyper: VDNMixer(),
+    "none": lambda n_agents, state_size, embed_dim, **hyper: NoMixer(),
 }
 
 
-def build_mixer(name: str, n_agents: int, state_size: int, embed_dim: int) -> nn.Module:
+def build_mixer(name: str, n_agents: int, state_size: int, embed_dim: int, activation: str = "relu", norm: str = "none") -> nn.Module:
+    """The mixer `name`; `activation` and `norm` shape its hypernetworks (qmix only: vdn and none have none)."""
     if name not in MIXERS:
         raise RlhabError(f"mixer {name!r} is not known (allowed: {', '.join(MIXERS)})")
-    return MIXERS[name](n_agents, state_size, embed_dim)
+    return MIXERS[name](n_agents, state_size, embed_dim, activation=activation, norm=norm)

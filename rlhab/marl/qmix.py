@@ -42,6 +42,7 @@ from torch import nn
 
 from rlhab.errors import RlhabError
 from rlhab.marl.decode_process import Decoding
+from rlhab.marl.diagnostics import mixer_diagnostics
 from rlhab.marl.numerics import flush_denormals
 from rlhab.marl.set_networks import build_networks
 from rlhab.marl.replay import ReplayBuffer
@@ -409,7 +410,7 @@ def train(cfg: QMIXConfig, venv: VecEnv, callbacks: Callbacks | None = None, tra
             if cb.on_log and (_crossed(before, tr.env_steps, cfg.log_interval_steps) or last):
                 loss, q = tr.pop_losses()
                 cb.on_log(tr, {**_episode_means(recent, "charts/"), "charts/epsilon": tr.epsilon,
-                               "losses/td_loss": loss, "losses/q_mean": q})  # fmt: skip
+                               "losses/td_loss": loss, "losses/q_mean": q, **mixer_diagnostics(tr)})  # fmt: skip
             is_best = False
             if cb.on_eval and (_crossed(before, tr.env_steps, cfg.eval_interval_steps) or last):
                 score = cb.on_eval(tr)

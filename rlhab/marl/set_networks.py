@@ -12,6 +12,9 @@
                   size-free. W1's row for balloon i comes from (phi_i, g), b1, w2 and V(s) from g;
                   |W1|, |w2| >= 0 keep Q_tot monotonic in every Q_i:
                       Q_tot = |w2(g)|^T elu(sum_i mask_i Q_i |W1(phi_i, g)| + b1(g)) + V(g)
+                  phi, the team encoder and V's hidden layer are its hypernetworks' hidden units
+                  (`qmix.hyper_activation`); `qmix.state_norm: layernorm` normalises each
+                  balloon's block before phi.
     SetVDNMixer   sum over the balloons present.  SetNoMixer  Q_i of the balloons present, 0 for
                   padding (its TD target there is r: a constant, so it adds no gradient).
 
@@ -25,17 +28,22 @@ import torch
 from torch import nn
 
 from rlhab.errors import RlhabError
-from rlhab.marl.networks import AgentNet, build_mixer, mlp
+from rlhab.marl.networks import AgentNet, build_mixer, hyper_activation, mlp, state_norm
 from rlhab.observe_set import GLOBAL_SIZE, MATE_SIZE
 
 AGENT_NETS = ("mlp", "set")
 
 
-def _masked_pool(e: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """e [..., M, H] (>= 0, ReLU output), mask [..., M, 1] -> [..., 2H]: mean and max over present slots."""
+def _masked_pool(e: torch.Tensor, mask: torch.Tensor, signed: bool = False) -> torch.Tensor:
+    """e [..., M, H] (>= 0, ReLU output, unless `signed`), mask [..., M, 1] -> [..., 2H]: mean and
+    max over present slots. Unsigned, an absent slot's 0 never exceeds the max; `signed` (values
+    that may be negative) leaves absent slots out of the max, which needs one slot present."""
     e = e * mask
     mean = e.sum(dim=-2) / mask.sum(dim=-2).clamp(min=1.0)
-    top = e.amax(dim=-2) if e.shape[-2] else torch.zeros_like(mean)
+    if signed:
+        top = e.masked_fill(mask == 0, -torch.inf).amax(dim=-2)
+    else:
+        top = e.amax(dim=-2) if e.shape[-2] else torch.zeros_like(mean)
     return torch.cat([mean, top], dim=-1)
 
 
@@ -74,16 +82,17 @@ def _state_blocks(state: torch.Tensor, block: int) -> tuple[torch.Tensor, torch.
 class SetQMixer(nn.Module):
     """Monotonic mixing of any number of Q_i from per-balloon embeddings and a size-free team encoding."""
 
-    def __init__(self, own_size: int, embed_dim: int = 64, hypernet_dim: int = 64):
+    def __init__(self, own_size: int, embed_dim: int = 64, hypernet_dim: int = 64, activation: str = "relu", norm: str = "none"):
         super().__init__()
         E, H = embed_dim, hypernet_dim
-        self.block = 1 + own_size
-        self.phi = nn.Sequential(nn.Linear(own_size, H), nn.ReLU())
-        self.team = nn.Sequential(nn.Linear(2 * H + GLOBAL_SIZE, H), nn.ReLU())
+        self.block, self.signed = 1 + own_size, activation != "relu"
+        self.norm = state_norm(norm, own_size)  # each balloon's block
+        self.phi = nn.Sequential(nn.Linear(own_size, H), hyper_activation(activation))
+        self.team = nn.Sequential(nn.Linear(2 * H + GLOBAL_SIZE, H), hyper_activation(activation))
         self.w1 = nn.Linear(2 * H, E)
         self.b1 = nn.Linear(H, E)
         self.w2 = nn.Linear(H, E)
-        self.v = nn.Sequential(nn.Linear(H, E), nn.ReLU(), nn.Linear(E, 1))
+        self.v = nn.Sequential(nn.Linear(H, E), hyper_activation(activation), nn.Linear(E, 1))
 
     def forward(self, q: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         """q [B, M], state [B, M (1 + own) + 4] -> Q_tot [B, 1]."""
@@ -91,11 +100,23 @@ class SetQMixer(nn.Module):
 
     def hyper(self, state: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """The state's half (mask, |W1|, b1, |w2|, V), as `QMixer.hyper`."""
-        feats, mask, glob = _state_blocks(state, self.block)
-        phi = self.phi(feats)  # [B, M, H]
-        g = self.team(torch.cat([_masked_pool(phi, mask), glob], dim=-1))  # [B, H]
+        mask, phi, g, _ = self._encode(state)
         w1 = torch.abs(self.w1(torch.cat([phi, g[:, None].expand_as(phi)], dim=-1)))  # [B, M, E]
         return mask, w1, self.b1(g), torch.abs(self.w2(g)), self.v(g)
+
+    def _encode(self, state: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """(mask [B, M, 1], phi [B, M, H], team encoding g [B, H], (their pre-activations))."""
+        feats, mask, glob = _state_blocks(state, self.block)
+        phi_pre = self.phi[0](self.norm(feats))  # [B, M, H]
+        phi = self.phi[1](phi_pre)
+        team_pre = self.team[0](torch.cat([_masked_pool(phi, mask, self.signed), glob], dim=-1))
+        return mask, phi, self.team[1](team_pre), (phi_pre, team_pre)
+
+    def hidden_preacts(self, state: torch.Tensor) -> list[torch.Tensor]:
+        """The hidden pre-activations [rows, units] of phi (one row per balloon present), of the team
+        encoder and of V, for the live-unit diagnostic (`rlhab.marl.diagnostics`)."""
+        mask, _, g, (phi_pre, team_pre) = self._encode(state)
+        return [phi_pre[mask[..., 0] > 0], team_pre, self.v[0](g)]
 
     def mix(self, q: torch.Tensor, terms: tuple[torch.Tensor, ...]) -> torch.Tensor:
         mask, w1, b1, w2, v = terms
@@ -141,7 +162,8 @@ def build_networks(cfg, n_agents: int, obs_size: int, state_size: int, n_actions
     """(agent network, mixer) of a learner; for mlp exactly `AgentNet` then `build_mixer`, as before."""
     agent = build_agent(cfg.agent_net, obs_size, n_agents, n_actions, tuple(cfg.hidden_sizes))
     if cfg.agent_net == "mlp":
-        return agent, build_mixer(cfg.mixer, n_agents, state_size, cfg.mixer_embed_dim)
+        return agent, build_mixer(cfg.mixer, n_agents, state_size, cfg.mixer_embed_dim, cfg.hyper_activation, cfg.state_norm)
     own = set_own_size(obs_size, n_agents)
-    mixers = {"qmix": lambda: SetQMixer(own, cfg.mixer_embed_dim), "vdn": lambda: SetVDNMixer(own), "none": lambda: SetNoMixer(own)}
+    mixers = {"qmix": lambda: SetQMixer(own, cfg.mixer_embed_dim, activation=cfg.hyper_activation, norm=cfg.state_norm),
+              "vdn": lambda: SetVDNMixer(own), "none": lambda: SetNoMixer(own)}  # fmt: skip
     return agent, mixers[cfg.mixer]()

@@ -238,6 +238,8 @@ class QMIXSection(_Section):
     tau: float = Field(0.0, ge=0.0, le=1.0, description="soft target update rate per update; 0 = hard copies")
     hidden_sizes: tuple[int, ...] = Field((128, 128), min_length=1, max_length=16, description="paper: [256, 256, 256, 256]")
     mixer_embed_dim: int = Field(64, ge=1, le=MAX_LAYER_WIDTH)
+    hyper_activation: Literal["relu", "leaky_relu", "elu"] = Field("relu", description="the qmix mixer's hypernetwork hidden activation: relu (the paper's), leaky_relu (slope 0.01) or elu")
+    state_norm: Literal["none", "layernorm"] = Field("none", description="none, or layernorm: a LayerNorm of the state (set: of each balloon's block) ahead of the qmix mixer's hypernetworks")
     num_envs: int = Field(64, ge=1, le=65_536, description="episodes simulated in parallel")
     updates_per_env_step: float = Field(0.025, gt=0.0, le=64.0, description="gradient updates per environment step (one step of one episode), whatever num_envs is")
     grad_clip: float = Field(10.0, gt=0.0)
@@ -255,6 +257,13 @@ class QMIXSection(_Section):
             raise ValueError("must be a list of positive layer widths")
         if any(h > MAX_LAYER_WIDTH for h in v):
             raise ValueError(f"layer widths are at most {MAX_LAYER_WIDTH:,}")
+        return v
+
+    @field_validator("hyper_activation", "state_norm")
+    @classmethod
+    def _hypernetworks(cls, v: str, info: ValidationInfo) -> str:
+        if v != cls.model_fields[info.field_name].default and info.data.get("mixer") != "qmix":
+            raise ValueError(f"needs qmix.mixer qmix (mixer {info.data.get('mixer')} has no hypernetworks)")
         return v
 
     @field_validator("train_agents")
