@@ -15,7 +15,7 @@ import rlhab.marl.qmix as qmix_module
 from rlhab.cli.main import app
 from rlhab.marl import QMIXConfig
 from rlhab.marl.diagnostics import LIVE_COLUMN, hyper_live_frac, live_fraction
-from rlhab.marl.networks import QMixer, VDNMixer
+from rlhab.marl.networks import QMixer, RunningNorm, VDNMixer
 from rlhab.marl.policy import load_checkpoint
 from rlhab.marl.run import train_run
 from rlhab.marl.set_networks import SetQMixer
@@ -29,7 +29,7 @@ L = 37  # the bundled profiles' observation levels
 
 
 def pins_profile(**more):
-    """tests/test_pins.py's tiny training (3 balloons, 1,920 steps, 185 updates), with changes."""
+    """tests/test_pins.py's tiny training (3 balloons, 1,920 steps, 425 updates), with changes."""
     return load_profile("six_agents.yaml", {**{k: yaml.safe_load(v) for k, v in TRAIN_SETS.items()}, **more})
 
 
@@ -113,7 +113,7 @@ def test_the_defaults_build_the_networks_they_built_before():
 
 
 @pytest.mark.parametrize("activation", ["leaky_relu", "elu"])
-@pytest.mark.parametrize("norm", ["none", "layernorm"])
+@pytest.mark.parametrize("norm", ["none", "layernorm", "running"])
 def test_each_setting_trains_and_the_set_mixer_stays_blind_to_padding(winds6, activation, norm):
     profile = load_profile("six_agents.yaml", {"agents": 3})
     sim = Simulator(profile, winds6)
@@ -122,6 +122,7 @@ def test_each_setting_trains_and_the_set_mixer_stays_blind_to_padding(winds6, ac
     torch.manual_seed(1)
     mixer = SetQMixer(own_size(L), embed_dim=8, activation=activation, norm=norm)
     assert isinstance(mixer.norm, torch.nn.LayerNorm) == (norm == "layernorm")
+    mixer.observe_states(state)  # running: the statistics of the 2 x 3 balloons present
     q = torch.randn(2, 5, requires_grad=True)
     mixer(q, state).sum().backward()
     assert (q.grad[:, :3] >= 0).all() and (q.grad[:, 3:] == 0).all()
@@ -130,6 +131,8 @@ def test_each_setting_trains_and_the_set_mixer_stays_blind_to_padding(winds6, ac
     for slot in (3, 4):  # what an absent balloon's block holds must not matter (mask 0)
         padded[:, slot * block + 1 : (slot + 1) * block] = 7.0
     assert torch.allclose(mixer(q.detach(), padded), mixer(q.detach(), state))
+    if norm == "running":
+        assert int(mixer.norm.count) == 6
     flat = QMixer(3, 10, embed_dim=4, activation=activation, norm=norm)
     assert torch.isfinite(flat(torch.randn(5, 3), torch.rand(5, 10))).all()
 
@@ -138,7 +141,7 @@ def test_each_setting_trains_and_the_set_mixer_stays_blind_to_padding(winds6, ac
     "key, value, allowed",
     [
         ("qmix.hyper_activation", "tanh", "'relu', 'leaky_relu' or 'elu'"),
-        ("qmix.state_norm", "batchnorm", "'none' or 'layernorm'"),
+        ("qmix.state_norm", "batchnorm", "'none', 'layernorm' or 'running'"),
     ],
 )
 def test_a_bad_setting_is_one_line_naming_the_key_and_what_is_allowed(embedded_home, tmp_path, key, value, allowed):
@@ -153,3 +156,28 @@ def test_a_hypernetwork_setting_without_hypernetworks_is_refused(embedded_home, 
     result = CliRunner().invoke(app, ["train", "--set", "qmix.mixer=vdn", "--set", "qmix.state_norm=layernorm", "--out", str(tmp_path / "r")])
     assert result.exit_code == 2, result.output
     assert "qmix.state_norm" in result.output and "needs qmix.mixer qmix" in result.output
+
+
+def test_the_running_norm_merges_batches_into_the_mean_and_variance_of_all_rows():
+    rng = np.random.default_rng(3)
+    parts = [rng.normal(2.0, 3.0, (n, 4)) for n in (5, 1, 12)]
+    norm = RunningNorm(4)
+    x = torch.tensor([[1.0, 2.0, 3.0, 4.0]])
+    assert torch.equal(norm(x), x)  # the identity before any state
+    for p in parts:
+        norm.update(torch.as_tensor(p))
+    rows = np.concatenate(parts)
+    assert int(norm.count) == 18
+    assert np.allclose(norm.mean.numpy(), rows.mean(axis=0)) and np.allclose((norm.m2 / norm.count).numpy(), rows.var(axis=0))
+    z = norm(torch.as_tensor(rows, dtype=torch.float32)).numpy()
+    assert np.allclose(z.mean(axis=0), 0.0, atol=1e-5) and np.allclose(z.std(axis=0), 1.0, atol=1e-3)
+    assert norm(torch.full((1, 4), 1e6)).max() == 5.0  # clipped
+
+
+def test_a_running_norm_learns_every_batch_and_reaches_the_target_with_its_copies(winds6, tmp_path):
+    """425 updates of 16 states; the target mixer is copied every 5 updates, the last at 425."""
+    run = train_run(pins_profile(**{"qmix.state_norm": "running"}), out=tmp_path / "run", winds=winds6)["run_dir"]
+    sd = load_checkpoint(run / "checkpoints" / "last.pt")["learner"]
+    assert sd["updates"] == 425 and int(sd["mixer"]["norm.count"]) == 425 * 16
+    assert torch.equal(sd["target_mixer"]["norm.mean"], sd["mixer"]["norm.mean"])
+    assert all(r[LIVE_COLUMN] != "" for r in _rows(run))

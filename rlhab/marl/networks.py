@@ -56,15 +56,50 @@ class AgentNet(nn.Module):
 
 # the hypernetworks' hidden activation (`qmix.hyper_activation`); relu is the paper's
 HYPER_ACTIVATIONS: dict[str, Callable[[], nn.Module]] = {"relu": nn.ReLU, "leaky_relu": nn.LeakyReLU, "elu": nn.ELU}
-STATE_NORMS = ("none", "layernorm")  # what the state goes through before the hypernetworks (`qmix.state_norm`)
+STATE_NORMS = ("none", "layernorm", "running")  # what the state goes through before the hypernetworks (`qmix.state_norm`)
+
+
+class RunningNorm(nn.Module):
+    """Each state value standardised by the mean and variance over every state the learner has
+    trained on so far (merged batch by batch, Chan et al.), clipped to +-`clip`; the identity until
+    the first batch. The states differ little around a large common part, so a unit's pre-activation
+    keeps one sign on all of them; standardised per value, it changes sign between states.
+    The statistics are buffers: saved in checkpoints, copied to the target mixer with its weights."""
+
+    def __init__(self, size: int, clip: float = 5.0, eps: float = 1e-4):
+        super().__init__()
+        self.clip, self.eps = clip, eps
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("mean", torch.zeros(size, dtype=torch.float64))
+        self.register_buffer("m2", torch.zeros(size, dtype=torch.float64))
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        """Merge the rows of x [..., size] into the statistics."""
+        x = x.detach().reshape(-1, self.mean.shape[0]).to(torch.float64)
+        n = x.shape[0]
+        if n == 0:
+            return
+        mean = x.mean(dim=0)
+        total = self.count + n
+        delta = mean - self.mean
+        self.m2 += ((x - mean) ** 2).sum(dim=0) + delta**2 * self.count * n / total
+        self.mean += delta * n / total
+        self.count.copy_(total)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.count.item() == 0:
+            return x
+        std = torch.sqrt(self.m2 / self.count + self.eps)
+        return ((x - self.mean.to(x.dtype)) / std.to(x.dtype)).clamp(-self.clip, self.clip)
 
 
 def state_norm(kind: str, size: int) -> nn.Module:
-    """Identity (no parameters: a default mixer's state_dict is unchanged) or a LayerNorm of `size`
-    values, which centres the state so a hidden unit's pre-activation can change sign between states."""
+    """Identity (no parameters: a default mixer's state_dict is unchanged), a LayerNorm of `size`
+    values (each state centred on its own mean), or a `RunningNorm` (each value on its mean over states)."""
     if kind not in STATE_NORMS:
         raise RlhabError(f"state_norm {kind!r} is not known (allowed: {', '.join(STATE_NORMS)})", param="state_norm")
-    return nn.LayerNorm(size) if kind == "layernorm" else nn.Identity()
+    return {"none": nn.Identity, "layernorm": nn.LayerNorm, "running": RunningNorm}[kind](*(() if kind == "none" else (size,)))
 
 
 def hyper_activation(name: str) -> nn.Module:
@@ -105,6 +140,11 @@ class QMixer(nn.Module):
         w1 = torch.abs(self.w1_out(h_w1)).view(B, self.n_agents, E)
         w2 = torch.abs(self.w2_out(h_w2)).view(B, E, 1)
         return w1, b1, w2, self.v_out(h_v).view(B, 1, 1)
+
+    def observe_states(self, state: torch.Tensor) -> None:
+        """A training batch's states, for a `RunningNorm`'s statistics (the learner calls it each update)."""
+        if isinstance(self.norm, RunningNorm):
+            self.norm.update(state)
 
     def hidden_preacts(self, state: torch.Tensor) -> list[torch.Tensor]:
         """The hypernetworks' hidden pre-activations [B, units] (W1's, w2's, V's), for the live-unit

@@ -179,6 +179,8 @@ class QLearner:
         else:
             y = ahead_targets(self.agent.net, self.target_mixer, b.x_next, *ahead, b.reward, b.terminated, cfg.gamma)
         q_taken = self.agent.net(b.x).gather(-1, b.action).squeeze(-1)  # [B, N]
+        if hasattr(self.mixer, "observe_states"):  # qmix.state_norm: running learns the batch's states
+            self.mixer.observe_states(b.state)
         q_tot = self.mixer(q_taken, b.state)  # [B, K]
         loss = nn.functional.mse_loss(q_tot, y)
         self.optimizer.zero_grad(set_to_none=True)
@@ -192,6 +194,8 @@ class QLearner:
                 for net, tgt in ((self.agent, self.target_agent), (self.mixer, self.target_mixer)):
                     for p, tp in zip(net.parameters(), tgt.parameters()):
                         tp.lerp_(p, cfg.tau)
+                    for buf, tbuf in zip(net.buffers(), tgt.buffers()):  # statistics (RunningNorm) are copied
+                        tbuf.copy_(buf)
         elif self.updates % cfg.target_update_interval == 0:
             self.sync_target()
         return float(loss.detach()), float(q_tot.detach().mean())

@@ -28,7 +28,7 @@ import torch
 from torch import nn
 
 from rlhab.errors import RlhabError
-from rlhab.marl.networks import AgentNet, build_mixer, hyper_activation, mlp, state_norm
+from rlhab.marl.networks import AgentNet, RunningNorm, build_mixer, hyper_activation, mlp, state_norm
 from rlhab.observe_set import GLOBAL_SIZE, MATE_SIZE
 
 AGENT_NETS = ("mlp", "set")
@@ -111,6 +111,12 @@ class SetQMixer(nn.Module):
         phi = self.phi[1](phi_pre)
         team_pre = self.team[0](torch.cat([_masked_pool(phi, mask, self.signed), glob], dim=-1))
         return mask, phi, self.team[1](team_pre), (phi_pre, team_pre)
+
+    def observe_states(self, state: torch.Tensor) -> None:
+        """A training batch's states: a `RunningNorm` learns from the blocks of the balloons present."""
+        if isinstance(self.norm, RunningNorm):
+            feats, mask, _ = _state_blocks(state, self.block)
+            self.norm.update(feats[mask[..., 0] > 0])
 
     def hidden_preacts(self, state: torch.Tensor) -> list[torch.Tensor]:
         """The hidden pre-activations [rows, units] of phi (one row per balloon present), of the team

@@ -239,7 +239,7 @@ class QMIXSection(_Section):
     hidden_sizes: tuple[int, ...] = Field((128, 128), min_length=1, max_length=16, description="paper: [256, 256, 256, 256]")
     mixer_embed_dim: int = Field(64, ge=1, le=MAX_LAYER_WIDTH)
     hyper_activation: Literal["relu", "leaky_relu", "elu"] = Field("relu", description="the qmix mixer's hypernetwork hidden activation: relu (the paper's), leaky_relu (slope 0.01) or elu")
-    state_norm: Literal["none", "layernorm"] = Field("none", description="none, or layernorm: a LayerNorm of the state (set: of each balloon's block) ahead of the qmix mixer's hypernetworks")
+    state_norm: Literal["none", "layernorm", "running"] = Field("none", description="what the state (set: each balloon's block) goes through ahead of the qmix mixer's hypernetworks: none, layernorm (each state on its own mean and spread) or running (each value on its running mean and std over the training's states, clipped to +-5)")
     num_envs: int = Field(64, ge=1, le=65_536, description="episodes simulated in parallel")
     updates_per_env_step: float = Field(0.025, gt=0.0, le=64.0, description="gradient updates per environment step (one step of one episode), whatever num_envs is")
     grad_clip: float = Field(10.0, gt=0.0)
