@@ -3,16 +3,18 @@
 `qmix.agent_net: set` reads this layout; the flat layout of `rlhab.observe` stays the paper's.
 With M the maximum team size of the batch (padding) and n <= M the episode's team:
 
-    observation of balloon i (size 6 + 3 L + 7 (M - 1)):
-        own (6) and wind (3 L)   exactly the flat layout's first 6 + 3 L values
+    observation of balloon i (size K + 7 (M - 1), K = 6 + 3 L; `observation.kind: waypoint`:
+                   K = 9 + 4 L, its own waypoint's distance and bearing and the signed wind angles):
+        own and wind (K)   exactly the flat layout's first K values (`rlhab.observe`)
         M - 1 teammate slots of 7: present (1, or 0 for padding), then, relative to balloon i,
                    east and north offset (0.5 + d / 4R, clipped to [0, 1]); distance / 2R (clipped
                    to [0, 1]); its altitude (band -> [0, 1]); its altitude relative to balloon i
                    (0.5 + dh / (2 band)); its distance to the centre / R (clipped to [0, 2]).
                    The n - 1 teammates fill the first slots in index order, padding the rest.
-    global state (size M (7 + 3 L) + 4):
-        M balloon blocks of 7 + 3 L: present, then the flat state's block (altitude, x, y,
-                   distance, inside, bearing, wind column); padding blocks are all 0
+    global state (size M (1 + K) + 4):
+        M balloon blocks of 1 + K: present, then the flat state's block (altitude, x, y,
+                   distance, inside, bearing, the rest of the own features, wind column);
+                   padding blocks are all 0
         goal (0.5, 0.5), coverage ratio N_in / n, dispersion score R_disp (of the n balloons)
 
 Rows i >= n of the observation are all 0. Nothing in a slot's place encodes which teammate it is,
@@ -25,8 +27,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rlhab.observe import Observed, Observer
+from rlhab.observe import LazyObserved, Observed, Observer, relative_mates
 from rlhab.profile import Profile
+from rlhab.profile.sections import own_size
 from rlhab.rewards import TeamTerms
 from rlhab.views import ForecastView
 
@@ -34,17 +37,16 @@ MATE_SIZE = 7  # values per teammate slot, the present flag first
 GLOBAL_SIZE = 4  # goal (2), coverage ratio, dispersion score
 
 
-def own_size(levels: int) -> int:
-    """Own features + wind column: 6 + 3 L (the part of the observation that is not the set)."""
-    return 6 + 3 * levels
+__all__ = ["MATE_SIZE", "GLOBAL_SIZE", "own_size", "set_obs_size", "set_state_size", "SetObserved", "SetObserver",
+           "SetObservation", "set_obs_high", "set_state_high"]  # fmt: skip
 
 
-def set_obs_size(levels: int, max_agents: int) -> int:
-    return own_size(levels) + MATE_SIZE * (max_agents - 1)
+def set_obs_size(levels: int, max_agents: int, kind: str = "paper") -> int:
+    return own_size(levels, kind) + MATE_SIZE * (max_agents - 1)
 
 
-def set_state_size(levels: int, max_agents: int) -> int:
-    return max_agents * (1 + own_size(levels)) + GLOBAL_SIZE
+def set_state_size(levels: int, max_agents: int, kind: str = "paper") -> int:
+    return max_agents * (1 + own_size(levels, kind)) + GLOBAL_SIZE
 
 
 @dataclass(frozen=True)
@@ -65,30 +67,21 @@ class SetObserver:
         if self.M < self.n:
             raise ValueError(f"max_agents {self.M} is below the team size {self.n}")
         self.R, self.band = view.radius_km, view.alt_max_km - view.alt_min_km
-        self.own = own_size(profile.observation.levels)
+        self.own = own_size(profile.observation.levels, profile.observation.kind)
 
     def __call__(self, now: ForecastView) -> SetObserved:
         return self.layout(now, self.flat(now))
 
-    def layout(self, now: ForecastView, flat: Observed) -> SetObserved:
+    def layout(self, now: ForecastView, flat: Observed | LazyObserved) -> SetObserved:
         """The set layout of what `self.flat` observed at `now` (reuses its own features and state)."""
         n, M, K, R = self.n, self.M, self.own, self.R
         E = flat.obs.shape[0]
         obs = np.zeros((E, M, K + MATE_SIZE * (M - 1)), dtype=np.float32)
         obs[:, :n, :K] = flat.obs[..., :K]
         if n > 1:
-            others = self.flat.others  # [n, n - 1] teammates of each balloon, in index order
-            x, y, h = (np.asarray(a, dtype=np.float64) for a in (now.x_km, now.y_km, now.alt_km))
             mates = obs[:, :n, K : K + MATE_SIZE * (n - 1)].reshape(E, n, n - 1, MATE_SIZE)
-            dx, dy = x[:, others] - x[:, :, None], y[:, others] - y[:, :, None]  # [E, n, n - 1]
             mates[..., 0] = 1.0
-            mates[..., 1] = np.clip(0.5 + dx / (4 * R), 0.0, 1.0)
-            mates[..., 2] = np.clip(0.5 + dy / (4 * R), 0.0, 1.0)
-            mates[..., 3] = np.clip(np.hypot(dx, dy) / (2 * R), 0.0, 1.0)
-            alt_n = flat.obs[..., 0]
-            mates[..., 4] = alt_n[:, others]
-            mates[..., 5] = np.clip(0.5 + (h[:, others] - h[:, :, None]) / (2 * self.band), 0.0, 1.0)
-            mates[..., 6] = flat.obs[..., 4][:, others]
+            relative_mates(mates[..., 1:], now.x_km, now.y_km, now.alt_km, self.flat.others, flat.obs[..., 0], flat.obs[..., 4], R, self.band)
         state = np.zeros((E, M * (1 + K) + GLOBAL_SIZE), dtype=np.float32)
         blocks = state[:, : M * (1 + K)].reshape(E, M, 1 + K)
         blocks[:, :n, 0] = 1.0
@@ -114,10 +107,12 @@ class SetObservation:
 
 def set_obs_high(profile: Profile, max_agents: int) -> np.ndarray:
     """Upper bounds of a set observation (lower bounds are all 0)."""
-    own = np.concatenate([np.array([1, 1, 1, 1, 2, 1], dtype=np.float32), np.ones(3 * profile.observation.levels, dtype=np.float32)])
+    K = own_size(profile.observation.levels, profile.observation.kind)
+    own = np.concatenate([np.array([1, 1, 1, 1, 2, 1], dtype=np.float32), np.ones(K - 6, dtype=np.float32)])
     return np.concatenate([own, np.tile(np.array([1, 1, 1, 1, 1, 1, 2], dtype=np.float32), max_agents - 1)])
 
 
 def set_state_high(profile: Profile, max_agents: int) -> np.ndarray:
-    per = np.concatenate([np.array([1, 1, 1, 1, 2, 1, 1], dtype=np.float32), np.ones(3 * profile.observation.levels, dtype=np.float32)])
+    K = own_size(profile.observation.levels, profile.observation.kind)
+    per = np.concatenate([np.array([1, 1, 1, 1, 2, 1, 1], dtype=np.float32), np.ones(K - 6, dtype=np.float32)])
     return np.concatenate([np.tile(per, max_agents), np.ones(GLOBAL_SIZE, dtype=np.float32)])

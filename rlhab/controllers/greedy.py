@@ -19,8 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rlhab.geometry.voronoi import lloyd_relaxation
-from rlhab.observe import Observed
+from rlhab.observe import Observed, ground_wind_kmps, signed_heading_rad, waypoints_km
 from rlhab.regions import build_region
 from rlhab.sim import ASCEND, DESCEND, MAINTAIN
 from rlhab.views import ForecastView
@@ -31,11 +30,8 @@ def heading_miss_rad(view: ForecastView, wx_km: np.ndarray, wy_km: np.ndarray, c
     """[E, A, L] angle in [0, pi] between the forecast ground heading at each observation level
     and the way from each balloon to its waypoint (wx, wy) [E, A]."""
     x, y = view.x_km, view.y_km
-    lat, _ = view.latlon(x, y)
     uv, _ = view.forecast_column(view.time_s[:, None], x, y, cache)  # [E, A, L] complex, m/s
-    vx, vy = view.ground_velocity_kmps(uv.real, uv.imag, lat[..., None])
-    to_wp = (wx_km - x) + 1j * (wy_km - y)
-    return np.abs(np.angle((vx + 1j * vy) * np.conj(to_wp)[..., None]))
+    return np.abs(signed_heading_rad(ground_wind_kmps(view, uv, x, y), (wx_km - x) + 1j * (wy_km - y)))
 
 
 def action_toward(target_km: np.ndarray, alt_km: np.ndarray, tolerance_km: float) -> np.ndarray:
@@ -67,8 +63,8 @@ class VoronoiController:
         self._extras = {}
 
     def assign_waypoints(self, x_km: np.ndarray, y_km: np.ndarray) -> np.ndarray:
-        """[E, A, 2] Voronoi/Lloyd waypoints for positions [E, A]."""
-        return lloyd_relaxation(np.stack([x_km, y_km], axis=-1), self.domain, self.iterations + 1)
+        """[E, A, 2] Voronoi/Lloyd waypoints for positions [E, A] (the waypoint observation's too)."""
+        return waypoints_km(x_km, y_km, self.domain, self.iterations)
 
     def act(self, view: ForecastView, observed: Observed | None) -> np.ndarray:
         x, y, alt = view.x_km, view.y_km, view.alt_km

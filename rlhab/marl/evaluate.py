@@ -100,8 +100,9 @@ def check_policy_fits(policy: QMIXPolicy, sd: dict, trained, profile, train_dir:
     """The checkpoint's network reads this profile's observations: a set policy any team size with
     the trained wind levels, an mlp policy only its own team size and observation."""
     if sd["config"].get("agent_net", "mlp") == "set":
-        if set_own_size(policy.spec["obs_size"], policy.spec["n_agents"]) != own_size(profile.observation.levels):
-            raise RlhabError(f"train_dir {train_dir}: the checkpoint's network does not fit the profile's observation.levels", param="train_dir")
+        if set_own_size(policy.spec["obs_size"], policy.spec["n_agents"]) != own_size(profile.observation.levels, profile.observation.kind):
+            raise RlhabError(f"train_dir {train_dir}: the checkpoint's network does not fit the profile's observation.levels and kind",
+                             param="train_dir")  # fmt: skip
         return
     if profile.agents != trained.agents:
         raise RlhabError(f"agents {profile.agents}: this mlp policy flies only the {trained.agents} balloons it was trained with "

@@ -63,8 +63,8 @@ class SetCoverageVecEnv:
         self.base, self.seed, self.n_envs, self.decision_steps = sim, int(seed), int(n_envs), int(decision_steps)
         self.sizes = None if sizes is None else (int(sizes[0]), int(sizes[1]))
         self.n_agents = sim.n_agents if self.sizes is None else self.sizes[1]
-        self.n_actions, L = 3, sim.profile.observation.levels
-        self.obs_size, self.state_size = set_obs_size(L, self.n_agents), set_state_size(L, self.n_agents)
+        self.n_actions, L, kind = 3, sim.profile.observation.levels, sim.profile.observation.kind
+        self.obs_size, self.state_size = set_obs_size(L, self.n_agents, kind), set_state_size(L, self.n_agents, kind)
         self.agent_names = [f"balloon_{i}" for i in range(self.n_agents)]
         self.replay_fields = {**coverage_replay_fields(self.n_agents), "team_size": ((), np.dtype(np.int8))}
         self.teams: dict[int, _Team] = {}
@@ -115,7 +115,7 @@ class SetCoverageVecEnv:
             for n, (idx, _) in self.groups.items():
                 team = self._team(n)
                 states[n] = team.sim.step(states[n], actions[idx, :n])
-                observed[n] = o1 = team.observer(team.view.at(states[n]))
+                observed[n] = o1 = team.observer.flat(team.view.at(states[n]))  # the set layout: the last step's only
                 reward[idx], inside[idx], dispersion[idx] = team.reward(o1.team), o1.team.inside.mean(axis=-1), o1.team.dispersion
             self.stats.add(reward, inside[:, None], dispersion)
             rows["reward"] += reward
@@ -123,7 +123,8 @@ class SetCoverageVecEnv:
         for n, (idx, _) in self.groups.items():
             s1 = states[n]
             rows["next_x_km"][idx, :n], rows["next_y_km"][idx, :n], rows["next_alt_km"][idx, :n] = s1.x_km, s1.y_km, s1.alt_km
-            obs[idx], done[idx] = observed[n].obs, self._team(n).sim.done(s1)
+            team = self._team(n)
+            obs[idx], done[idx] = team.observer.layout(team.view.at(s1), observed[n]).obs, team.sim.done(s1)
             self.groups[n] = (idx, s1)
         finished: list[dict] = []
         if done.all():

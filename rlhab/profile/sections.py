@@ -136,9 +136,30 @@ class WindsSection(_Section):
     truth_grid_km: float = Field(0.25, gt=0.0, le=2.0, description="altitude spacing the truth is resampled to")
 
 
+MATE_SIZE = {"paper": 5, "waypoint": 6}  # values per teammate in the flat observation of each kind
+
+
+def own_size(levels: int, kind: str = "paper") -> int:
+    """A balloon's own features and wind column: 6 + 3 levels (paper), 9 + 4 levels (waypoint)."""
+    return 9 + 4 * levels if kind == "waypoint" else 6 + 3 * levels
+
+
 class Observation(_Section):
+    """What each balloon observes (`rlhab.observe`): the paper's layout, or its own Lloyd waypoint."""
+
     levels: int = Field(37, ge=2, le=200, description="wind-column altitudes, evenly spanning the band")
     wind_speed_scale_mps: float = Field(30.0, gt=0.0, description="speed that normalises to 1 (clipped)")
+    kind: Literal["paper", "waypoint"] = Field(
+        "paper", description="paper: winds relative to the centre; waypoint: each balloon's own Lloyd waypoint (as greedy's), signed wind angles to it, winds (u, v), teammates relative to it"
+    )
+
+    @model_serializer(mode="wrap")
+    def _paper_kind(self, handler):
+        """The paper's kind writes only the 0.1.0 keys, so its profile.yaml stays byte-identical."""
+        data = handler(self)
+        if data.get("kind") == "paper":
+            data.pop("kind")
+        return data
 
 
 class Reward(_Section):
@@ -302,12 +323,14 @@ class Profile(_Section):
 
     # ---- derived sizes (methods, never stored) --------------------------------------------
     def obs_size(self) -> int:
-        """6 own + 3 per wind level + 5 per teammate (paper, Table I; the constant goal is dropped)."""
-        return 6 + 3 * self.observation.levels + 5 * (self.agents - 1)
+        """paper: 6 own + 3 per wind level + 5 per teammate (Table I; the constant goal is dropped);
+        waypoint: 9 own + 4 per wind level + 6 per teammate (`rlhab.observe`)."""
+        obs = self.observation
+        return own_size(obs.levels, obs.kind) + MATE_SIZE[obs.kind] * (self.agents - 1)
 
     def state_size(self) -> int:
-        """N * (6 + 3 * levels) + goal (2) + coverage ratio + separation score."""
-        return self.agents * (6 + 3 * self.observation.levels) + 4
+        """N * (own + wind column, as the observation's) + goal (2) + coverage ratio + separation score."""
+        return self.agents * own_size(self.observation.levels, self.observation.kind) + 4
 
     def target_separation_km(self) -> float:
         """d_target = R / sqrt(N) (a polygon: sqrt(area / (pi N))), the reward's separation scale."""
