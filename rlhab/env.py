@@ -22,6 +22,13 @@ block led by a present flag. Training pads both to the largest team of ``qmix.tr
 (flag 0, all zeros), so one network reads every team size; a set network pools the slots, so
 neither the order of the teammates nor their number changes its parameters.
 
+``observation.kind: waypoint`` (`rlhab.observe`, its docstring has the table): observation
+``Box(0, hi, (9 + 4 L + 6 (N - 1),))``: the own features above, the distance and bearing to the
+balloon's own Lloyd waypoint (greedy's), per level the relative altitude, the SIGNED angle from
+the bearing to the waypoint to the wind's heading and the wind's (u, v) in the region frame, then
+the teammates relative to the balloon; state ``Box(0, hi, (N (9 + 4 L) + 4,))``. With
+``layout="set"`` the own part is that 9 + 4 L and the slots are the same 7.
+
 ``reset(seed=S)`` starts episode 0 of seed S; each further ``reset()`` without a seed starts the
 next episode of that seed, so a run of resets walks the same episodes ``rlhab baseline --seed S``
 uses. Version history: v0, the paper's observation/state/reward.
