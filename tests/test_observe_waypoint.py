@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 import rlhab
 from rlhab.baseline import VoronoiController
 from rlhab.cli.main import app
+from rlhab.controllers.greedy import heading_miss_rad
 from rlhab.marl.set_vec import SetCoverageVecEnv
 from rlhab.marl.vec import CoverageVecEnv
 from rlhab.observe import LazyObserved, Observer, obs_high, signed_heading_rad, state_high
@@ -87,6 +88,11 @@ def test_the_waypoint_is_the_greedy_baselines(winds6):
     np.testing.assert_allclose(wx, greedy[..., 0], atol=2e-3)  # float32 observation of km-scale numbers
     np.testing.assert_allclose(wy, greedy[..., 1], atol=2e-3)
     assert (obs >= 0).all() and (obs <= obs_high(profile)).all()
+    # the signed angles are greedy's heading misses with a side: the level it would aim for is readable
+    miss = heading_miss_rad(now, greedy[..., 0], greedy[..., 1])
+    seen = np.abs(obs[..., 9 : 9 + 4 * L].reshape(*obs.shape[:2], L, 4)[..., 1] - 0.5) * 2 * np.pi
+    np.testing.assert_allclose(seen, miss, atol=1e-5)
+    assert (np.argmin(seen, axis=-1) == np.argmin(miss, axis=-1)).mean() > 0.95
 
 
 def test_the_observation_is_built_only_when_read_and_the_paper_kind_is_eager(winds6):
