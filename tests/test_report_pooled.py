@@ -184,6 +184,23 @@ def test_learning_curves_are_the_mean_over_seeds_in_a_min_max_band(study):
     np.testing.assert_allclose(hi - lo, 0.1)
 
 
+def test_learning_curves_draw_the_references_pooled_level_across_the_panels(study):
+    from rlhab.report import figures as F
+    from rlhab.report.compare import reference_levels
+
+    result = study[2]
+    (level,) = reference_levels(result.selection)  # QMIX is learned: only the baseline draws a level
+    # base_twr: 0.5 + 0.1 s + 0.01 e over seeds 0-2 and episodes 0-3: 0.5 + 0.1 + 0.015
+    assert level.controller == "baseline" and level.values["group_twr"] == pytest.approx(0.615)
+    assert level.label == "3 agents (six_agents.yaml), Baseline level"
+    band = curve_band("QMIX", [read_train_metrics(study[0][("train", s)] / "metrics.csv") for s in SEEDS])
+    fig = F.learning_curves_banded([band], [level])
+    twr_axis = fig.axes[[m for m, _, _ in F.LEARNING_PANELS].index("group_twr")]
+    flat = [ln for ln in twr_axis.lines if ln.get_label() == level.label]
+    assert len(flat) == 1 and np.allclose(flat[0].get_ydata(), 61.5) and flat[0].get_linestyle() == ":"
+    assert level.label in [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+
+
 def test_a_seed_with_a_shorter_log_bands_only_the_steps_every_seed_reached(study):
     logs = [read_train_metrics(study[0][("train", s)] / "metrics.csv") for s in SEEDS]
     logs[1] = {c: v[:12] for c, v in logs[1].items()}

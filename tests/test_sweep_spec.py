@@ -189,3 +189,21 @@ def test_a_ray_sweep_runs_with_a_short_non_ascii_store_path(embedded_store_root,
         assert [t.status for t in load_sweep(home / "s").trials] == ["done"]
     finally:
         shutil.rmtree(home, ignore_errors=True)
+
+
+# ---- a grid a job does not read does not repeat it (issue 22: references beside each training) -------------
+def test_a_reference_grid_flies_both_controllers_beside_one_training_per_seed():
+    spec = make_spec("six_agents.yaml", "1-2", "baseline,train,evaluate",
+                     grid={"baseline.controller": ["greedy", "lookahead"], "observation.kind": ["paper", "waypoint"]})
+    runs = [t.run for t in spec.trials()]
+    # baseline: 2 controllers x 2 seeds; train and evaluate: 2 observation kinds x 2 seeds
+    assert len(runs) == len(set(runs)) == 4 + 4 + 4
+    assert "train/six_agents-observation.kind=waypoint-seed1" in runs
+    assert not any(r.startswith(("train/", "evaluate/")) and "baseline.controller" in r for r in runs)
+    assert "baseline/six_agents-baseline.controller=lookahead-seed2" in runs
+    evaluate = [t for t in spec.trials() if t.job == "evaluate"]
+    assert {t.train_run for t in evaluate} == {r for r in runs if r.startswith("train/")}
+    # a qmix grid never repeats the baseline
+    spec = make_spec("six_agents.yaml", "0", "baseline,train", grid={"qmix.lr": [1e-3, 5e-4]})
+    assert [t.run for t in spec.trials()] == ["baseline/six_agents-seed0", "train/six_agents-qmix.lr=0.001-seed0",
+                                               "train/six_agents-qmix.lr=0.0005-seed0"]

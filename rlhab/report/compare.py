@@ -34,7 +34,7 @@ from rlhab.report.pooled import (
 )
 from rlhab.report.select import Selection, Team, select_runs
 from rlhab.report.tables import (
-    PAIRED_COLUMNS, SUMMARY_COLUMNS, DisplayTable, display_tables, episode_rows, paired_rows, summary_rows,
+    PAIRED_COLUMNS, SUMMARY_COLUMNS, DisplayTable, display_tables, episode_rows, metric_values, paired_rows, summary_rows,
 )
 from rlhab.runs import check_claim, check_out_dir, csv_text, owned_folder
 from rlhab.store import Store, atomic_write_bytes, atomic_write_json, atomic_write_text, new_stamped_dir, utc_now
@@ -125,6 +125,24 @@ def _stem(name: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "-_" else "-" for ch in Path(name).stem).strip("-") or "profile"
 
 
+LEVELS_CAPTION = ("Grey horizontal lines: the references' means over the compared episodes (Baseline, the greedy "
+                  "Voronoi controller, dotted; Lookahead, the planner, dash-dotted), flown on the report's episodes, not "
+                  "on the training's evaluation episodes.")
+
+
+def reference_levels(selection: Selection) -> list[F.Level]:
+    """Per profile and team size, each reference controller's (greedy's, the planner's: kind
+    baseline) mean of the learning-curve metrics over every compared episode of every seed."""
+    levels = []
+    for teams in [p.teams for p in pools(selection)] if selection.pooled else [[t] for t in selection.teams]:
+        for c in dict.fromkeys(c for t in teams for c in t.controllers):
+            rows = [r for t in teams if c in t.runs and t.runs[c].kind == "baseline" for r in t.rows[c]]
+            if rows:
+                values = {m: float(np.nanmean(metric_values(rows, m))) for m, _, _ in F.LEARNING_PANELS}
+                levels.append(F.Level(f"{teams[0].label}, {controller_name(c)} level", c, values))
+    return levels
+
+
 def _banded_learning_curves(selection: Selection, skipped: list[str]) -> F.RenderedFigure | None:
     """Runs of several seeds: per team and controller, the mean over seeds of the learning curves in a min-max band."""
     bands = []
@@ -142,12 +160,12 @@ def _banded_learning_curves(selection: Selection, skipped: list[str]) -> F.Rende
     if not bands:
         return None
     return F.render(
-        F.learning_curves_banded(bands), "learning_curves", "Learning curves, mean over seeds",
+        F.learning_curves_banded(bands, reference_levels(selection)), "learning_curves", "Learning curves, mean over seeds",
         "Training episode reward, mean group TWR and separation ratio (the reward's form, d / (R/√N) capped at 1) "
         "against environment steps: solid line the mean over training seeds of each seed's moving average, dashed "
         "markers the mean of the greedy policy on held-out evaluation episodes; bands run from the lowest to the "
         "highest seed (min–max: with 3–5 seeds a bootstrap band would say no more than the range), on the steps "
-        "every seed reached.",
+        f"every seed reached. {LEVELS_CAPTION}",
     )
 
 
@@ -172,10 +190,10 @@ def build_figures(selection: Selection, shown_episodes: int, grid_km: float, pro
         figs.append(banded)
     elif curves:
         figs.append(F.render(
-            F.learning_curves(curves), "learning_curves", "Learning curves",
+            F.learning_curves(curves, reference_levels(selection)), "learning_curves", "Learning curves",
             "Training episode reward, mean group TWR and separation ratio (the reward's form, d / (R/√N) capped at 1) "
             "against environment steps: thin line raw log rows, thick line their moving average; dashed markers: the "
-            "greedy policy on held-out evaluation episodes.",
+            f"greedy policy on held-out evaluation episodes. {LEVELS_CAPTION}",
         ))
     else:
         skipped.append("learning curves: no training run found for any compared evaluation (`rlhab train` writes one)")

@@ -187,6 +187,27 @@ def _learning_panels():
     return fig, fig.subplots(len(LEARNING_PANELS), 1, sharex=True), matplotlib.colormaps["tab10"]
 
 
+@dataclass(frozen=True)
+class Level:
+    """A reference controller's mean over its evaluation episodes (metric -> value), drawn across
+    the learning curves so a curve shows where it stands against greedy and the planner."""
+
+    label: str
+    controller: str
+    values: dict[str, float] = field(default_factory=dict)
+
+
+LEVEL_STYLES = {"baseline": ":", "lookahead": "-."}  # greedy dotted, the planner dash-dotted
+
+
+def _draw_levels(axes, levels: list[Level]) -> None:
+    for level in levels:
+        for ax, (metric, _, scale) in zip(axes, LEARNING_PANELS):
+            v = level.values.get(metric, float("nan"))
+            if np.isfinite(v):
+                ax.axhline(v * scale, color="0.25", lw=1.1, ls=LEVEL_STYLES.get(level.controller, "--"), label=level.label)
+
+
 def _label_learning_panels(axes, legend: bool) -> None:
     for ax, (_, label, _) in zip(axes, LEARNING_PANELS):
         ax.set_ylabel(label)
@@ -197,9 +218,11 @@ def _label_learning_panels(axes, legend: bool) -> None:
 
 
 @_styled
-def learning_curves(curves: list[Curve]):
-    """Episode reward, group TWR and separation ratio against environment steps, one colour per team."""
+def learning_curves(curves: list[Curve], levels: list[Level] = ()):
+    """Episode reward, group TWR and separation ratio against environment steps, one colour per
+    team; the references' `levels` as horizontal lines."""
     fig, axes, colors = _learning_panels()
+    _draw_levels(axes, list(levels))
     for k, curve in enumerate(curves):
         steps_m = curve.columns["env_steps"] / 1e6
         color = colors(k % 10)
@@ -214,7 +237,7 @@ def learning_curves(curves: list[Curve]):
             if ev is not None and np.isfinite(ev).any():
                 ok = np.isfinite(ev)
                 ax.plot(steps_m[ok], ev[ok] * scale, color=color, lw=1.0, ls="--", marker="o", ms=3, label=f"{curve.label} (greedy evaluation)")
-    _label_learning_panels(axes, bool(curves))
+    _label_learning_panels(axes, bool(curves) or bool(levels))
     return fig
 
 
@@ -228,9 +251,10 @@ class CurveBand:
 
 
 @_styled
-def learning_curves_banded(bands: list[CurveBand]):
+def learning_curves_banded(bands: list[CurveBand], levels: list[Level] = ()):
     """The panels of `learning_curves`, each line the mean over seeds in a band from the lowest to the highest seed."""
     fig, axes, colors = _learning_panels()
+    _draw_levels(axes, list(levels))
     for k, band in enumerate(bands):
         color = colors(k % 10)
         for ax, (metric, _, scale) in zip(axes, LEARNING_PANELS):
@@ -241,7 +265,7 @@ def learning_curves_banded(bands: list[CurveBand]):
                 steps, mean, lo, hi = band.lines[column]
                 ax.fill_between(steps / 1e6, lo * scale, hi * scale, color=color, alpha=0.18 if column.startswith("charts/") else 0.1, lw=0)
                 ax.plot(steps / 1e6, mean * scale, color=color, label=f"{band.label} ({what}, mean of {band.seeds} seeds)", **style)
-    _label_learning_panels(axes, bool(bands))
+    _label_learning_panels(axes, bool(bands) or bool(levels))
     return fig
 
 

@@ -1,8 +1,9 @@
 """What a sweep is: its arguments, checked, and the trials they expand to.
 
 A trial is one (profile, grid point, seed, job). Its run folder, relative to the sweep's folder,
-is ``<job>/<profile>[-<key>=<value>...]-seed<S>``, so the same arguments always name the same
-folders and an evaluate trial finds its train trial's folder under ``train/``.
+is ``<job>/<profile>[-<key>=<value>...]-seed<S>`` with the grid keys that job reads, so the same
+arguments always name the same folders and an evaluate trial finds its train trial's folder under
+``train/``.
 """
 
 from __future__ import annotations
@@ -25,6 +26,16 @@ MAX_SEEDS = 10_000
 MAX_TRIALS = 10_000  # one sweep's trials (profiles x grid points x seeds x jobs), checked before any work
 MAX_LABEL_BYTES = 200  # a trial's run-folder name (file systems allow 255)
 _UNSAFE = re.compile(r"[^A-Za-z0-9._=-]+")
+# profile keys a job never reads: the baseline trains nothing and flies no observation layout (it
+# reads observation.levels); a training and its evaluation fly the policy, not the baseline's
+# controller (they do read baseline.lloyd_iterations, the waypoint observation's)
+JOB_IGNORES = {"baseline": ("qmix", "observation.kind"), "train": ("baseline.controller", "baseline.lookahead"),
+               "evaluate": ("baseline.controller", "baseline.lookahead")}  # fmt: skip
+
+
+def job_reads(job: str, key: str) -> bool:
+    """Whether a dotted profile key can change what `job` does."""
+    return not any(key == k or key.startswith(k + ".") for k in JOB_IGNORES.get(job, ()))
 
 
 def parse_seeds(text: str | Sequence[int]) -> tuple[int, ...]:
@@ -119,9 +130,14 @@ class SweepSpec:
                 "grid": {k: list(v) for k, v in self.grid.items()}, "episodes": self.episodes, "steps": self.steps}  # fmt: skip
 
     def trials(self) -> list[Trial]:
-        """Every trial: per profile, grid point and seed, its jobs in the order of JOBS."""
+        """Every trial: per profile, grid point and seed, its jobs in the order of JOBS. A job's
+        trial holds only the grid keys it reads (`job_reads`), so a grid the job ignores does not
+        repeat it: `--grid baseline.controller=greedy,lookahead` flies both references beside one
+        training per seed."""
         points = [dict(zip(self.grid, values)) for values in itertools.product(*self.grid.values())]
-        return [Trial(job, p, s, point) for p in self.profiles for point in points for s in self.seeds for job in self.jobs]
+        trials = (Trial(job, p, s, {k: v for k, v in point.items() if job_reads(job, k)})
+                  for p in self.profiles for point in points for s in self.seeds for job in self.jobs)  # fmt: skip
+        return list({t.run: t for t in trials}.values())  # the first of each run folder, in order
 
     def overrides(self, trial: Trial) -> dict[str, Any]:
         """What a trial's profile is loaded with: the sweep's sets, then its grid point."""
