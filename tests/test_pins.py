@@ -2,10 +2,12 @@
 holds only on one machine is checked by doing it twice (docs/reproducibility.md).
 
 1. The simulator, the baseline and a given checkpoint's evaluation: pinned byte for byte. The
-   golden files in tests/data/pins/ were written by rlhab 0.1.0 (before commit 6236ed7) with the
-   commands below; the baseline pin holds on Intel Xeon and AMD EPYC CPUs alike. The checkpoint
-   evaluated (train_run/) is the tiny training below as trained on an AMD EPYC; its evaluation
-   is the one the Intel-trained checkpoint gave.
+   baseline and evaluation pins in tests/data/pins/ were rewritten in 0.2.0 with the commands
+   below, when the wind lookup stopped summing its corners through the BLAS (whose kernels,
+   chosen per CPU, had made the 0.1.0 pins hold on AVX-512 machines only); the metrics pin
+   (train_metrics.csv) is 0.1.0's. The simulator's numbers are also checked not to change with
+   the BLAS kernel or numpy's SIMD level, forced down on this machine. The checkpoint evaluated
+   (train_run/) is the tiny training below as trained on an AMD EPYC.
 2. A training, on one machine with the same versions and thread count: bit-identical, so it is
    trained twice here and every metric and tensor compared.
 3. A training across CPU families: MKL's matrix products differ between Intel and AMD in the
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import platform
 import subprocess
 import sys
 from pathlib import Path
@@ -51,9 +54,9 @@ TRAIN_SETS = {
 }
 
 
-def _rlhab(*args: str, home: Path) -> None:
+def _rlhab(*args: str, home: Path, env: dict[str, str] | None = None) -> None:
     exe = Path(sys.executable).with_name("rlhab")
-    env = {**os.environ, "RLHAB_HOME": str(home), "OMP_NUM_THREADS": "1"}
+    env = {**os.environ, "RLHAB_HOME": str(home), "OMP_NUM_THREADS": "1", **(env or {})}
     proc = subprocess.run([str(exe), *args], env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
 
@@ -111,6 +114,24 @@ def runs(tmp_path_factory, embedded_store_root):
 
 def test_a_small_baseline_run_reproduces_its_pinned_episodes(runs):
     assert (runs["baseline"] / "episodes.csv").read_text() == (PINS / "baseline_episodes.csv").read_text()
+
+
+def portable_kernels_env() -> dict[str, str]:
+    """The environment that makes this machine compute as a lesser CPU would: the plainest
+    OpenBLAS kernel and numpy's SIMD dispatch off (every optional feature it found)."""
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+    env = {"NPY_DISABLE_CPU_FEATURES": " ".join(f for f in __cpu_dispatch__ if __cpu_features__.get(f))}
+    if platform.machine() in ("x86_64", "AMD64"):
+        env["OPENBLAS_CORETYPE"] = "Prescott"  # SSE3: no AVX, no FMA
+    return env
+
+
+def test_the_baseline_does_not_depend_on_the_cpus_kernels(tmp_path, embedded_store_root):
+    out = tmp_path / "baseline"
+    _rlhab("baseline", "--profile", "six_agents.yaml", "--episodes", "4", "--set", "episode.steps=240", "--seed", "3",
+           "--out", str(out), home=embedded_store_root, env=portable_kernels_env())  # fmt: skip
+    assert (out / "episodes.csv").read_text() == (PINS / "baseline_episodes.csv").read_text()
 
 
 def test_a_training_repeats_bit_for_bit_on_one_machine(runs):

@@ -204,10 +204,10 @@ class WindField:
         ik, wk, _ = self._axis_index(alt_km, float(self.alt_km[0]), self._dalt_km, len(self.alt_km))
         T, NY, NX, K = self.uv.shape
         base = ((it * NY + iy) * NX + ix) * K + ik
-        # the 16 corners (t, y, x, k), k fastest, and their weights: one gather, one matmul
+        # the 16 corners (t, y, x, k), k fastest, and their weights: one gather, one weighted sum
         w = _corner_weights((wt, wy, wx, wk))
         pairs = self._flat_pairs.take(base[:, None] + self._offsets_at, axis=0)  # [P, 16, 2]
-        uv = np.matmul(w[:, None, :], pairs)[:, 0]  # [P, 2]
+        uv = weighted_sum(w, pairs)  # [P, 2]
         return uv[:, 0].reshape(shape), uv[:, 1].reshape(shape), out
 
     def column(self, t_s, lat, lon, cache: "ColumnCache | None" = None) -> tuple[np.ndarray, np.ndarray]:
@@ -227,7 +227,7 @@ class WindField:
             rows = self._flat_rows.take(base[:, None] + self._offsets_column, axis=0)  # [P, 8, 2K]: u, v interleaved
         else:
             rows = cache.rows_for(self, base)
-        col = np.matmul(w[:, None, :], rows)[:, 0]  # [P, 2K]
+        col = weighted_sum(w, rows)  # [P, 2K]
         return col.view(np.complex64).reshape(*shape, K), out
 
     @property
@@ -281,6 +281,17 @@ class ColumnCache:
             self._rows[stale] = field._flat_rows.take(base[stale, None] + field._offsets_column, axis=0)
             self._base[stale] = base[stale]
         return self._rows
+
+
+def weighted_sum(w: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """sum_c w[p, c] * values[p, c, :] over corners c, added in the order c = 0, 1, ... with each
+    product rounded: the same bits on every CPU. (A matmul here would go to the BLAS, whose
+    kernels, chosen per CPU, sum and fuse in their own order: trajectories then differed in the
+    last float32 bits between AVX2 and AVX-512 machines.)"""
+    out = w[:, 0, None] * values[:, 0]
+    for c in range(1, w.shape[1]):
+        out += w[:, c, None] * values[:, c]
+    return out
 
 
 def _corner_weights(fracs: tuple[np.ndarray, ...]) -> np.ndarray:
