@@ -1,9 +1,9 @@
 """An adversarial pass over every subcommand for issue 10's classes 1, 2, 3, 4, 7, 8 and 10.
 
-Run it as `python tests/adversarial_a.py` (pytest does not collect it). Each attempt is a command a
-hostile or careless user might type; it counts as "refused cleanly" when it exits 2 with one
-`error:` line, no traceback, and its own check holds (nothing left behind, the old run's files
-untouched, the holder's PID named, ...). Commands run in-process through typer's CliRunner against a
+Run by hand or from .ci/run (pytest does not collect it): `python tests/adversarial_a.py`. Each
+attempt is a command a hostile or careless user might type; it counts as "refused cleanly" when it
+exits 2 with one `error:` line, no traceback, and its own check holds (nothing left behind, the old
+run's files untouched, the holder's PID named, ...). Commands run in-process through typer's CliRunner against a
 fresh RLHAB_HOME; the jobs share one loaded wind pair so the pass takes minutes, not hours.
 """
 
@@ -110,7 +110,7 @@ def main() -> None:
             attempt(f"{cmd} {flag} {v}", [cmd, *req[cmd], flag, v], lambda o, f=flag: f in o)
     for v in ("0-10000000000", f"0,{2**63}", "-1"):
         attempt(f"sweep --seeds {v}", ["sweep", "--seeds", v, "--address", "none"], lambda o: "--seeds" in o)
-    from test_hardening_profile import NUMERIC, _as_written  # every numeric profile key
+    from test_profile_bounds import NUMERIC, _as_written  # every numeric profile key
 
     for key, (base_t, _lo, hi, _) in sorted(NUMERIC.items()):
         bad = ["nan", "inf", "-inf"] + ([str(int(hi) * 10 + 1) if base_t is int else str(hi * 10 + 1)] if hi else [])

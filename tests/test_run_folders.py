@@ -15,7 +15,7 @@ from qmix_helpers import tiny_set_args
 from rlhab.cli.main import app
 from rlhab.errors import StoreError
 from rlhab.runs import OWNER_FILE, claim_folder
-from test_hardening_folders import shared_winds  # noqa: F401 (a fixture)
+from test_folder_faults import shared_winds  # noqa: F401 (a fixture)
 
 T = ["-n", "2", "--set", "episode.steps=60", "--set", "agents=3"]
 
