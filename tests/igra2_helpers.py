@@ -1,6 +1,6 @@
 """Builders of small IGRA2 station files, and a stand-in IGRA2 archive on 127.0.0.1.
 
-`level_line` and `header_line` write the fixed columns of the IGRA v2 format (NOTES §3) exactly;
+`level_line` and `header_line` write the fixed columns of the IGRA v2 format (docs/winds.md, 'IGRA2 format') exactly;
 `write_station` puts soundings into ``<ID>-data.txt`` (or a zip of it). `direction_speed` turns
 u, v back into the (from-direction, speed x 10) that IGRA2 stores.
 

@@ -12,7 +12,7 @@ from rlhab.winds.atmosphere import G0_MPS2, R_AIR, altitude_km, pressure_pa, tem
 
 @pytest.mark.parametrize(
     "p_hpa, h_km",
-    # NOTES section 3: the ERA5 levels that bracket the 15-25 km band
+    # docs/winds.md, 'ERA5 pressure levels': the levels that bracket the 15-25 km band
     [(150, 13.6), (125, 14.8), (100, 16.2), (70, 18.4), (50, 20.6), (30, 23.8), (20, 26.5)],
 )
 def test_era5_levels_sit_at_their_standard_heights(p_hpa, h_km):

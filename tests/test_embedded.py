@@ -1,4 +1,4 @@
-"""The embedded default: a synthetic July Southwestern-US pair with the climatology of NOTES section 3."""
+"""The embedded default: a synthetic July Southwestern-US pair with the July climatology of docs/winds.md."""
 
 from __future__ import annotations
 
@@ -57,7 +57,7 @@ def test_marked_synthetic_in_data_and_manifest(embedded_home, winds6):
     assert winds6.forecast.synthetic and winds6.truth.synthetic
 
 
-# ---- the July structure (NOTES section 3) -------------------------------------------------------
+# ---- the July structure (docs/winds.md, 'July winds over the Southwestern US') -------------------
 def test_july_structure_at_the_centre(winds6):
     f = winds6.forecast
     col = np.stack([f.column(t, CENTER_LAT, CENTER_LON)[0] for t in f.time_s])  # [T, K]

@@ -1,7 +1,7 @@
 """The package's shape holds: no import cycles (imports inside functions counted), layers point one way,
 no module past the size limit, and rlhab's own modules are imported at the top of the file.
 
-The layer order (lower layers never import higher ones) is the data flow of ARCHITECTURE:
+The layer order (lower layers never import higher ones) is the data flow of docs/architecture.md:
 profile -> winds + geometry -> sim <- controllers (through the forecast-only view) -> rollout ->
 metrics -> runs -> jobs (baseline, training, evaluation) -> report / bench / sweep -> cli.
 """

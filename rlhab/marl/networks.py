@@ -132,7 +132,7 @@ class QMixer(nn.Module):
 
     def hyper(self, state: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """The state's half of the mixing, (|W1| [B, N, E], b1 [B, 1, E], |w2| [B, E, 1], V [B, 1, 1]):
-        the target mixer's can be computed ahead of its batch's update (`rlhab.marl.ahead`)."""
+        the target mixer's can be computed ahead of its batch's update (`rlhab.marl.targets`)."""
         B, H, E = state.shape[0], self.hypernet_dim, self.embed_dim
         h = self.state_in(self.norm(state))
         h_w1, h_w2, h_v = self.act(h[:, : 2 * H + E]).split([H, H, E], dim=1)  # one activation for the three

@@ -234,7 +234,7 @@ class Reward(_Section):
 
 
 class Dynamics(_Section):
-    """SHAB-V vertical-rate distributions per action: [mean, std] in m/s (paper, NOTES §1)."""
+    """SHAB-V vertical-rate distributions per action: [mean, std] in m/s (docs/simulator.md, 'The task')."""
 
     descend_mps: tuple[float, float] = (-2.80, 0.30)
     maintain_mps: tuple[float, float] = (0.00, 1.25)

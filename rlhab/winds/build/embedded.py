@@ -3,9 +3,10 @@
 SYNTHETIC DATA. It is generated (deterministically, in a few seconds) on first use into the
 store as ``embedded-sw-us-july`` and ``embedded-sw-us-july-truth`` and marked ``synthetic = 1``
 in its attributes. It lets rlhab run with no account and no download; for the paper's setting
-fetch ERA5 and build truth winds from radiosondes (README).
+fetch ERA5 and build truth winds from radiosondes (docs/winds.md, 'Fetching ERA5').
 
-What it is built from (all numbers are the recipe below; NOTES §3 for the climatology):
+What it is built from (all numbers are the recipe below; the climatology: docs/winds.md, 'July winds over the
+Southwestern US'):
 
 - grid: 25-45 N, 118.6-94.6 W at 0.5 deg (centre 35.0 N, 106.6 W +- 10 deg lat, +- 12 deg lon),
   3-hourly 2023-07-01 00Z .. 2023-07-15 00Z (113 times), pressure levels

@@ -1,8 +1,8 @@
 """IGRA2 radiosonde station files: read soundings, turn (direction, speed) into u, v; download.
 
 A station file ``<ID>-data.txt`` (often zipped as ``<ID>-data.txt.zip``) holds soundings, each a
-header line starting with ``#`` and one fixed-column line per level (IGRA v2 format description;
-NOTES §3). What is used, in 1-based columns:
+header line starting with ``#`` and one fixed-column line per level (NOAA NCEI's IGRA v2 format description;
+docs/winds.md, 'IGRA2 format'). What is used, in 1-based columns:
 
     header  ID 2-12, YEAR 14-17, MONTH 19-20, DAY 22-23, HOUR 25-26,
             LAT 56-62, LON 64-71 (degrees x 1e4); a sounding's levels are the lines up to the

@@ -1,6 +1,7 @@
 """Truth winds for a region from real radiosondes: IGRA2 soundings gridded in the ERA5 layout.
 
-The method of the single-agent RL-HAB simulator (NOTES §2), made explicit:
+The method of the single-agent RL-HAB simulator (Schuler et al., arXiv:2502.05014; docs/winds.md, 'Truth winds
+from radiosondes'), made explicit:
 
 1. every 00Z/12Z sounding of the month from the region's IGRA2 stations (`build.igra2`);
    heights are geopotential heights, winds u = -s sin(dir), v = -s cos(dir);
@@ -8,7 +9,7 @@ The method of the single-agent RL-HAB simulator (NOTES §2), made explicit:
 6. written in the ERA5 layout: pressure_level = US Standard Atmosphere 1976 pressure of each
    bin's altitude, z = altitude x g0, latitude descending.
 
-(The CLI keeps its design-card name, ``rlhab build-synthetic-winds``; ``--from --perturb``
+(The CLI keeps its first name, ``rlhab build-synthetic-winds``; ``--from --perturb``
 there is `rlhab.winds.sources.build_perturbed_truth`.)
 """
 
