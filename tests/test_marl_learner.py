@@ -292,7 +292,10 @@ def test_update_is_prepare_then_learn_on_the_same_numbers(winds6):
         a.iterate()
     rows = a.replay.sample(16, np.random.default_rng(0))
     obs, state, next_obs, next_state = a.venv.decode(rows)
-    t = lambda x: torch.as_tensor(np.ascontiguousarray(x))
+
+    def t(x):
+        return torch.as_tensor(np.ascontiguousarray(x))
+
     raw = (t(obs), t(state), t(rows["action"]), t(rows["reward"]), t(next_obs), t(next_state), t(rows["terminated"]))
     b.learner.load_state_dict(a.learner.state_dict())
     assert a.learner.update(*raw) == b.learner.learn(b.learner.prepare(*raw))
