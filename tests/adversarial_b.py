@@ -1,6 +1,6 @@
 """An adversarial pass over issue 10's classes 5, 6, 7 (fetch), 9, 10 (fetch/winds) and 11, through the CLI.
 
-Run by hand (not collected by pytest): ``PYTHONPATH=.:tests python tests/adversarial_b.py``.
+Run by hand or from .ci/run (pytest does not collect it): ``python tests/adversarial_b.py``.
 Each attempt is a command a hostile or careless user could type; it prints one line per attempt
 and the counts: attempts, held (exit 0 where that is right), refused cleanly (exit 2, one
 ``error:`` line, no secret in the output), and failures (a traceback, a leaked secret, or exit 0

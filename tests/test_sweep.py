@@ -128,6 +128,7 @@ def test_in_process_sweep_without_ray_refuses_a_bad_grid_value_up_front_and_anot
 
 
 @needs_ray
+@pytest.mark.slow  # starts Ray: over 20 s
 def test_a_local_instance_listens_on_loopback_only_even_where_ray_was_imported_first(tmp_path):
     """Every listening socket of the private instance (GCS, raylet, agents, workers) is on the
     loopback interface and the node's address is 127.0.0.1, also in a process that imported ray
@@ -160,6 +161,7 @@ print(json.dumps(out))
 
 
 @needs_ray
+@pytest.mark.slow  # starts Ray: over 20 s
 def test_a_ray_sweep_writes_the_single_commands_run_folders_and_a_rerun_does_no_work(embedded_home, tmp_path):
     out = tmp_path / "s"
     t0 = time.perf_counter()
