@@ -1,4 +1,5 @@
-"""The paper's figures (docs/report.md, 'The paper's figures'), each a matplotlib Figure built from plain arrays and rows.
+"""The paper's figures (docs/report.md, "The paper's figures"), each a matplotlib Figure built from
+plain arrays and rows.
 
 Figures use matplotlib's object API with the Agg canvas, never pyplot, so nothing global is
 touched and reports can be built from any thread or test. `render` turns a figure into PNG
