@@ -1,0 +1,21 @@
+"""rlhab runs without the benchmarl extra: nothing `import rlhab` or the CLI loads needs torchrl,
+tensordict or benchmarl (they are blocked here as if not installed)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+BLOCK = "import sys\nfor m in ('torchrl', 'tensordict', 'benchmarl'): sys.modules[m] = None\n"
+
+
+def test_rlhab_and_its_cli_import_without_the_extra():
+    code = BLOCK + "import rlhab, rlhab.cli.main, rlhab.marl.run, rlhab.bench, rlhab.sweep\nprint('ok')"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
+
+
+def test_the_integration_says_which_extra_it_needs():
+    code = BLOCK + "import rlhab.integrations.torchrl"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode != 0 and "rlhab[benchmarl]" in out.stderr, out.stderr[-2000:]
