@@ -252,10 +252,14 @@ def bench_report(min_seconds: float = 1.0, repeats: int = 1) -> dict:
 BENCHMARKS: dict[str, Callable[..., dict]] = {"sim": bench_sim, "train": bench_train, "baseline": bench_baseline, "report": bench_report}
 
 
-def run_benchmarks(names: list[str] | None = None, quick: bool = False, threads: int | None = None) -> dict:
+def run_benchmarks(names: list[str] | None = None, quick: bool = False, threads: int | None = None,
+                   extra: dict[str, Callable[..., dict]] | None = None) -> dict:  # fmt: skip
     """The benchmarks `names` (default: all) merged into one dict; torch on `threads` CPU threads
-    (default 1, as `rlhab train` runs)."""
+    (default 1, as `rlhab train` runs). `extra`: more benchmarks by name, from modules that need an
+    extra (the CLI adds `rlhab.integrations.bench`'s torchrl where it is installed)."""
     import os
+
+    benchmarks = {**BENCHMARKS, **(extra or {})}
 
     set_torch_threads(threads)
 
@@ -266,12 +270,11 @@ def run_benchmarks(names: list[str] | None = None, quick: bool = False, threads:
         "cpus": os.cpu_count(),
         "torch_threads": torch.get_num_threads(),
     }
-    for name in names or list(BENCHMARKS):
-        if name not in BENCHMARKS:
-
-            raise RlhabError(f"names {name}: unknown benchmark (allowed: {', '.join(BENCHMARKS)})", param="names")
+    for name in names or list(benchmarks):
+        if name not in benchmarks:
+            raise RlhabError(f"names {name}: unknown benchmark (allowed: {', '.join(benchmarks)})", param="names")
         kwargs = {"min_seconds": 0.2, "repeats": 1} if quick else {}
         if quick and name == "train":
             kwargs["warmup_updates"] = 0
-        result.update(BENCHMARKS[name](**kwargs))
+        result.update(benchmarks[name](**kwargs))
     return result

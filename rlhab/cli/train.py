@@ -22,10 +22,17 @@ def register(app: typer.Typer) -> None:
         resume: Optional[Path] = typer.Option(None, "--resume", help="continue the run in this folder from its last checkpoint"),
         device: str = typer.Option("cpu", "--device", help="cpu or cuda"),
         threads: Optional[int] = typer.Option(None, "--threads", help="torch CPU threads (default: 1, which never oversubscribes shared cores)"),
+        algorithm: str = typer.Option("qmix", "--algorithm", help="qmix (rlhab's own) or a BenchMARL algorithm: mappo, ippo, masac, isac, "
+                                      "qmix-benchmarl, vdn-benchmarl, iql-benchmarl (needs rlhab[benchmarl]; --set benchmarl.SECTION.KEY=VALUE)"),
     ) -> None:
         """Train QMIX (centralised training, decentralised execution); Ctrl-C saves and stops, --resume continues."""
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
+        bm_sets = [s for s in set_ or [] if s.partition("=")[0].strip().startswith("benchmarl.")]
+        if algorithm != "qmix" or bm_sets:
+            from rlhab.cli.train_benchmarl import train_benchmarl_cli
+
+            return train_benchmarl_cli(algorithm, profile, set_ or [], bm_sets, steps, seed, out, resume, device, threads)
         from rlhab.marl.run import train_run  # imports torch: not for `rlhab --help`
 
         if resume is not None and (profile is not None or set_ or out is not None):

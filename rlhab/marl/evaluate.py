@@ -15,6 +15,7 @@ from typing import Callable
 
 from rlhab.controllers.policy import QMIXController
 from rlhab.errors import RlhabError
+from rlhab.marl.actor import ActorPolicy, is_actor_file, load_actor
 from rlhab.marl.policy import QMIXPolicy, load_checkpoint
 from rlhab.marl.qmix import check_device, set_torch_threads
 from rlhab.marl.set_networks import set_own_size
@@ -68,8 +69,9 @@ def evaluate_run(
     profile = load_profile(trained, overrides) if overrides else trained
     check_grid_km(grid_km, profile.region.coverage_radius_km)
     set_torch_threads(1)  # small batched forwards: more threads only contend with other processes
-    sd = load_checkpoint(ck_path)
-    policy = QMIXPolicy.from_checkpoint(sd, device)
+    actor = is_actor_file(ck_path)  # an exported actor of another algorithm (`rlhab.marl.actor`), else QMIX's
+    sd = load_actor(ck_path) if actor else load_checkpoint(ck_path)
+    policy = ActorPolicy(sd) if actor else QMIXPolicy.from_checkpoint(sd, device)
     check_policy_fits(policy, sd, trained, profile, train_dir)
     seed = check_seed(profile.seed if seed is None else seed)
     ck_sha256 = sha256_file(ck_path)
@@ -83,6 +85,8 @@ def evaluate_run(
         t0 = time.perf_counter()
         observe = SetObservation(profile) if sd["config"].get("agent_net", "mlp") == "set" else None
         controller = QMIXController(policy, ck_sha256, int(sd["config"].get("decision_interval_steps", 1)), observe)
+        if actor:
+            controller.name = sd["algorithm"]  # the report's name of the team's controller
         traj = rollout(profile, winds, controller, seed, range(episodes), batch_size, progress, checkpoint_dir=partial_dir(run_dir))
         rows = episode_metrics(traj, profile, grid_km)
         wall_s = time.perf_counter() - t0
@@ -91,7 +95,7 @@ def evaluate_run(
             "checkpoint": checkpoint,
             "checkpoint_sha256": controller.fingerprint,
             "checkpoint_env_steps": int(sd["counters"]["env_steps"]),
-            "mixer": sd["config"]["mixer"],
+            "mixer": sd["config"].get("mixer"),
             "agent_net": sd["config"].get("agent_net", "mlp"),
             "grid_km": float(grid_km),
             "wall_s": round(wall_s, 3),
@@ -100,7 +104,7 @@ def evaluate_run(
     return EvaluateResult(run_dir=run_dir, rows=rows, summary=summarize_rows(rows), wall_s=wall_s)
 
 
-def check_policy_fits(policy: QMIXPolicy, sd: dict, trained, profile, train_dir: Path) -> None:
+def check_policy_fits(policy: QMIXPolicy | ActorPolicy, sd: dict, trained, profile, train_dir: Path) -> None:
     """The checkpoint's network reads this profile's observations: a set policy any team size with
     the trained wind levels, an mlp policy only its own team size and observation."""
     if sd["config"].get("agent_net", "mlp") == "set":
