@@ -180,3 +180,27 @@ def test_without_benchmarl_the_line_names_the_extra(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     lines = [ln for ln in out.stderr.splitlines() if ln.strip()]
     assert out.returncode == 2 and len(lines) == 1 and "rlhab[benchmarl]" in lines[0], out.stderr
+
+
+def test_a_resumed_training_continues_from_benchmarl_s_checkpoint(shared_winds, tmp_path, monkeypatch):
+    """160 steps (two batches, a checkpoint at the evaluation after the second), then --resume to
+    320: the metrics go on from 160, and the training envs go on to the next episodes."""
+    built = []
+    real = bm_task.make_env
+    monkeypatch.setattr(bm_task, "make_env", lambda *a, **k: built.append((k["seed_offset"], k["first_round"])) or real(*a, **k))
+    sets = [a for s in [f"episode.steps={SHORT['episode.steps']}", f"qmix.eval_interval_steps={SHORT['qmix.eval_interval_steps']}",
+                        f"qmix.eval_episodes={SHORT['qmix.eval_episodes']}", *TINY_SETS] for a in ("--set", s)]  # fmt: skip
+    short = tmp_path / "short"
+    r = CliRunner().invoke(app, ["train", "--algorithm", "mappo", *sets, "--steps", "160", "--seed", "1", "--out", str(short)])
+    assert r.exit_code == 0, r.output
+    assert list(short.glob("benchmarl/*/checkpoints/checkpoint_16.pt"))  # 16 decisions = 160 steps
+    built.clear()
+    r = CliRunner().invoke(app, ["train", "--resume", str(short), "--steps", "320"])
+    assert r.exit_code == 0, r.output
+    meta = json.loads((short / "run.json").read_text())
+    assert meta["status"] == "finished" and meta["env_steps"] == 320 and meta["resumed_from_env_steps"] == 160 and meta["episodes"] == 8
+    with open(short / "metrics.csv", newline="") as fh:
+        assert [int(row["env_steps"]) for row in csv.DictReader(fh)] == [80, 160, 240, 320]
+    assert (TRAIN_SEED_OFFSET, 2) in built and (EVAL_SEED_OFFSET, 0) in built  # episodes 4, 5 of the training seed next
+    line = _refused(CliRunner().invoke(app, ["train", "--resume", str(short), "--algorithm", "ippo"]))
+    assert "--resume" in line and "mappo" in line

@@ -29,8 +29,9 @@ def register(app: typer.Typer) -> None:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
         bm_sets = [s for s in set_ or [] if s.partition("=")[0].strip().startswith("benchmarl.")]
-        if algorithm != "qmix" or bm_sets:
-            from rlhab.cli.train_benchmarl import train_benchmarl_cli
+        from rlhab.cli.train_benchmarl import is_benchmarl_run, train_benchmarl_cli
+
+        if algorithm != "qmix" or bm_sets or (resume is not None and is_benchmarl_run(resume)):
 
             return train_benchmarl_cli(algorithm, profile, set_ or [], bm_sets, steps, seed, out, resume, device, threads)
         from rlhab.marl.run import train_run  # imports torch: not for `rlhab --help`

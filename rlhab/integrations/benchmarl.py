@@ -46,6 +46,7 @@ class RlhabTaskClass(TaskClass):
         self._profile: Profile | None = None
         self._winds = None
         self.env_seeds: list[int] = []  # the episode seed of every env built, in order (evaluation first)
+        self.train_first_round = 0  # a resumed training's: rounds of E episodes its training envs already flew
 
     def __getstate__(self) -> dict:
         """What BenchMARL pickles into its config.pkl: the config, not the loaded winds."""
@@ -61,12 +62,13 @@ class RlhabTaskClass(TaskClass):
         if continuous_actions:
             raise ValueError("rlhab's balloons have discrete actions (descend, maintain, ascend): pick an algorithm for discrete actions")
         offset = EVAL_SEED_OFFSET if not self.env_seeds else TRAIN_SEED_OFFSET
+        first = 0 if not self.env_seeds else self.train_first_round  # evaluation: the same held-out episodes always
         self.env_seeds.append(offset + int(seed or 0))
         if self._winds is None:
             self._winds = load_winds(self.profile)
         profile, winds, cfg = self.profile, self._winds, copy.deepcopy(self.config)
         return lambda: make_env(profile, num_envs, int(seed or 0), device=device, winds=winds, reward_scale=cfg["reward_scale"],
-                                seed_offset=offset, decision_steps=cfg["decision_interval_steps"])  # fmt: skip
+                                seed_offset=offset, decision_steps=cfg["decision_interval_steps"], first_round=first)  # fmt: skip
 
     def supports_continuous_actions(self) -> bool:
         return False

@@ -6,7 +6,8 @@ BenchMARL's `Experiment` on the native env, into an ordinary training run folder
     <run>/metrics.csv       rlhab's columns: charts/* per collected batch, eval/* per evaluation
     <run>/checkpoints/      best.pt (the best evaluation's actor) and last.pt (the latest),
                             exported actors (`rlhab.marl.actor`): `rlhab evaluate` flies them
-    <run>/benchmarl/        BenchMARL's own experiment folder (its config.pkl and JSON log)
+    <run>/benchmarl/        BenchMARL's own experiment folder (its config.pkl, JSON log and newest
+                            checkpoint, which `resume` continues from)
 
 Settings are BenchMARL's own configs (its yaml defaults) with rlhab's budget, devices and
 folders: `--set benchmarl.experiment.KEY=VALUE`, `benchmarl.algorithm.KEY=VALUE` and
@@ -42,8 +43,8 @@ from rlhab.marl.qmix import check_device, set_torch_threads
 from rlhab.marl.vec import EVAL_SEED_OFFSET, TRAIN_SEED_OFFSET
 from rlhab.profile import STEPS_MAX, Profile, check_int, check_seed, load_profile
 from rlhab.runs import (
-    TRAIN_KIND, MetricsLog, check_claim, check_out_dir, checkpoint_path, create_train_folder, owned_folder, peak_rss_mb, profile_digest,
-    run_header, write_train_meta,
+    TRAIN_KIND, MetricsLog, check_claim, check_out_dir, checkpoint_path, create_train_folder, open_train_folder, owned_folder, peak_rss_mb,
+    profile_digest, run_header, write_train_meta,
 )
 from rlhab.store import Store, utc_now
 from rlhab.winds import load_winds
@@ -175,47 +176,57 @@ class _Log(Callback):
 
 
 class _Run:
-    def __init__(self, run_dir: Path, algorithm: str, scale: float, decision_steps: int, meta: dict, progress):
+    """The run folder's files during a training (or its continuation from `resume_frames`)."""
+
+    def __init__(self, run_dir: Path, algorithm: str, scale: float, decision_steps: int, decisions: int, meta: dict, progress,
+                 resume_frames: int | None = None):  # fmt: skip
         self.dir, self.algorithm, self.scale, self.decision_steps = run_dir, algorithm, scale, decision_steps
-        self.meta, self.progress, self.t0 = meta, progress, time.perf_counter()
-        self.log, self.best, self.episodes = MetricsLog(run_dir, None), -math.inf, 0
+        self.decisions, self.meta, self.progress, self.t0 = decisions, meta, progress, time.perf_counter()
+        self.wall0 = float(meta.get("wall_s") or 0.0) if resume_frames is not None else 0.0
+        self.log = MetricsLog(run_dir, None if resume_frames is None else resume_frames * decision_steps)
+        best = meta.get("best_eval_episode_reward") if resume_frames is not None else None
+        self.best = -math.inf if best is None else float(best)
 
     def env_steps(self, experiment) -> int:
         return int(experiment.total_frames) * self.decision_steps
+
+    def wall_s(self) -> float:
+        return round(self.wall0 + time.perf_counter() - self.t0, 2)
+
+    def episodes(self, experiment) -> int:
+        return int(experiment.total_frames) // self.decisions  # every batch holds whole episodes
 
     def _stats(self, td) -> dict:
         """Mean return (unscaled) and group TWR (at each decision's end) of whole episodes."""
         reward = td.get(("next", "agents", "reward"))[..., 0, 0].double()
         n = max(int(td.get(("next", "done")).sum()), 1)
         inside = td.get(("next", "agents", "info", "inside")).double().mean()
-        return {"episode_reward": float(reward.sum()) / n / self.scale, "group_twr": float(inside), "n": n}
+        return {"episode_reward": float(reward.sum()) / n / self.scale, "group_twr": float(inside)}
 
     def batch(self, experiment, batch) -> None:
-        s = self._stats(batch)
-        self.episodes += s["n"]
-        wall = round(time.perf_counter() - self.t0, 2)
-        self.log.add(self.env_steps(experiment), {"episodes": self.episodes, "wall_s": wall, "charts/episode_reward": s["episode_reward"],
-                                                  "charts/group_twr": s["group_twr"]})  # fmt: skip
+        s, steps = self._stats(batch), self.env_steps(experiment)
+        self.log.add(steps, {"episodes": self.episodes(experiment), "wall_s": self.wall_s(), "charts/episode_reward": s["episode_reward"],
+                             "charts/group_twr": s["group_twr"]})  # fmt: skip
         if self.progress:
-            self.progress({"event": "step", "env_steps": self.env_steps(experiment), "total_steps": self.meta["config"]["total_steps"],
-                           "wall_s": wall, **s})  # fmt: skip
+            self.progress({"event": "step", "env_steps": steps, "total_steps": self.meta["config"]["total_steps"], "wall_s": self.wall_s(), **s})
 
     def evaluation(self, experiment, rollouts) -> None:
         s = [self._stats(r) for r in rollouts]
         res = {"episode_reward": sum(x["episode_reward"] for x in s) / len(s), "group_twr": sum(x["group_twr"] for x in s) / len(s)}
         steps = self.env_steps(experiment)
-        self.log.add(steps, {"episodes": self.episodes, "wall_s": round(time.perf_counter() - self.t0, 2), **{f"eval/{k}": v for k, v in res.items()}})
+        self.log.add(steps, {"episodes": self.episodes(experiment), "wall_s": self.wall_s(), **{f"eval/{k}": v for k, v in res.items()}})
         sd = export_actor(experiment, self.algorithm, self.decision_steps, steps)
         if res["episode_reward"] > self.best:
             self.best = res["episode_reward"]
             _save(checkpoint_path(self.dir, "best"), sd)
         _save(checkpoint_path(self.dir, "last"), sd)
-        self.write("running", steps)
+        self.write("running", experiment)
         if self.progress:
-            self.progress({"event": "eval", "env_steps": steps, **res, "separation_ratio": float("nan")})
+            self.progress({"event": "eval", "env_steps": steps, **res})
 
-    def write(self, status: str, env_steps: int) -> None:
-        self.meta.update(status=status, env_steps=env_steps, episodes=self.episodes, wall_s=round(time.perf_counter() - self.t0, 1),
+    def write(self, status: str, experiment=None) -> None:
+        frames = 0 if experiment is None else int(experiment.total_frames)
+        self.meta.update(status=status, env_steps=frames * self.decision_steps, episodes=frames // self.decisions, wall_s=self.wall_s(),
                          peak_rss_mb=peak_rss_mb(), best_eval_episode_reward=None if math.isinf(self.best) else self.best, updated=utc_now())  # fmt: skip
         write_train_meta(self.dir, self.meta)
 
@@ -229,62 +240,110 @@ def _save(path: Path, sd: dict) -> None:
 
 
 def train_benchmarl(profile: Profile | str | None, algorithm: str, *, settings: dict[str, str] | None = None, steps: int | None = None,
-                    seed: int | None = None, out: Path | None = None, device: str = "cpu", threads: int | None = None,
-                    store: Store | None = None, progress: Callable[[dict], None] | None = None) -> dict:  # fmt: skip
-    """Train a BenchMARL algorithm on the profile's task into a run folder; returns run.json's fields."""
-    check_algorithm(algorithm)
-    parsed = parse_settings(algorithm, dict(settings or {}))  # refused before any work
+                    seed: int | None = None, out: Path | None = None, resume: Path | None = None, device: str = "cpu",
+                    threads: int | None = None, store: Store | None = None, progress: Callable[[dict], None] | None = None) -> dict:  # fmt: skip
+    """Train a BenchMARL algorithm on the profile's task into a run folder (new, `out`, or
+    `resume`d from its latest BenchMARL checkpoint, to the new total `steps`); returns run.json's fields."""
     if steps is not None:
         check_int("steps", steps, 1, STEPS_MAX)
     if threads is not None:
         check_int("threads", threads, 1, 1024)
     check_device(device)
-    profile = load_profile(profile)
-    seed = check_seed(profile.seed if seed is None else seed)
-    steps = steps or profile.qmix.total_steps
-    decision_steps = profile.qmix.decision_interval_steps
-    decisions = profile.episode.steps // decision_steps
-    out = check_out_dir(out, "out")
-    build_configs(algorithm, profile, parsed, steps, Path(out or "."), device, decisions)  # its refusals, before the winds
-    command = {"profile_sha256": profile_digest(profile), "seed": seed, "device": device, "algorithm": algorithm}
-    check_claim(out, TRAIN_KIND, command, "out")
-    set_torch_threads(threads)
     store = store or Store.default()
+    if resume is not None:
+        run_dir = check_out_dir(resume, "resume")
+        profile, algorithm, parsed, seed, steps, meta, restore = _reopen(run_dir, steps)
+        command = None
+    else:
+        check_algorithm(algorithm)
+        parsed = parse_settings(algorithm, dict(settings or {}))  # refused before any work
+        profile = load_profile(profile)
+        seed = check_seed(profile.seed if seed is None else seed)
+        steps, meta, restore = steps or profile.qmix.total_steps, None, None
+        out = check_out_dir(out, "out")
+        build_configs(algorithm, profile, parsed, steps, Path(out or "."), device, _decisions(profile))  # its refusals, before the winds
+        command = {"profile_sha256": profile_digest(profile), "seed": seed, "device": device, "algorithm": algorithm}
+        check_claim(out, TRAIN_KIND, command, "out")
+        run_dir = out if out is not None else store.new_run_dir("train", Path(profile.name).stem)
+    set_torch_threads(threads)
     winds = load_winds(profile, store)
-    run_dir = out if out is not None else store.new_run_dir("train", Path(profile.name).stem)
-    with owned_folder(run_dir, TRAIN_KIND, command, "out"):
-        try:
-            create_train_folder(run_dir, profile)
-        except StoreError as err:
-            raise StoreError(f"out {err}", param="out") from None
-        exp_cfg, alg_cfg, model_cfg = build_configs(algorithm, profile, parsed, steps, run_dir, device, decisions)
-        (run_dir / "benchmarl").mkdir(exist_ok=True)
-        task = RlhabTask.from_profile(profile)
-        task._winds = winds
-        meta = {
-            **run_header(TRAIN_KIND, algorithm, profile.name, profile.agents, seed, 0, {"forecast": winds.forecast.source, "truth": winds.truth.source}),
-            "algorithm": algorithm,
-            "versions": {p: version(p) for p in ("benchmarl", "torchrl", "tensordict", "torch")},
-            "config": {"algorithm": algorithm, "seed": seed, "total_steps": steps, "decision_interval_steps": decision_steps,
-                       "reward_scale": task.config["reward_scale"], "device": device, "benchmarl": parsed,
-                       "frames_per_batch": exp_cfg.collected_frames_per_batch(alg_cfg.on_policy()), "max_n_frames": exp_cfg.max_n_frames},
-            "train_seed": TRAIN_SEED_OFFSET + seed,
-            "eval_seed": EVAL_SEED_OFFSET + seed,
-            "torch_threads": torch.get_num_threads(),
-            "status": "running",
-        }  # fmt: skip
-        run = _Run(run_dir, algorithm, task.config["reward_scale"], decision_steps, meta, progress)
-        run.write("running", 0)
-        experiment = Experiment(task=task, algorithm_config=alg_cfg, model_config=model_cfg, critic_model_config=model_cfg, seed=seed,
-                                config=exp_cfg, callbacks=[_Log(run)])  # fmt: skip
-        try:
-            experiment.run()
-        except KeyboardInterrupt:
-            run.write("interrupted", run.env_steps(experiment))
-            raise
-        steps_done = run.env_steps(experiment)
-        _save(checkpoint_path(run_dir, "last"), export_actor(experiment, algorithm, decision_steps, steps_done))
-        if not checkpoint_path(run_dir, "best").exists():
-            _save(checkpoint_path(run_dir, "best"), export_actor(experiment, algorithm, decision_steps, steps_done))
-        run.write("finished", steps_done)
+    with owned_folder(run_dir, TRAIN_KIND, command, "resume" if resume is not None else "out"):
+        if resume is None:
+            try:
+                create_train_folder(run_dir, profile)
+            except StoreError as err:
+                raise StoreError(f"out {err}", param="out") from None
+        return _go(run_dir, profile, algorithm, parsed, seed, steps, device, winds, progress, meta, restore)
+
+
+def _decisions(profile: Profile) -> int:
+    return profile.episode.steps // profile.qmix.decision_interval_steps
+
+
+def _reopen(run_dir: Path, steps: int | None):
+    """A BenchMARL run folder to continue: its profile, algorithm, settings, seed, total steps, run.json and checkpoint."""
+    try:
+        prev, profile = open_train_folder(run_dir)
+    except StoreError as err:
+        raise StoreError(f"resume {err}", param="resume") from None
+    cfg = prev.meta["config"]
+    algorithm = prev.meta.get("algorithm")
+    if algorithm not in CONFIGS or not isinstance(cfg.get("benchmarl"), dict):
+        raise StoreError(f"resume {run_dir}: not a BenchMARL training run (its run.json names no BenchMARL algorithm)", param="resume")
+    found = sorted(run_dir.glob("benchmarl/*/checkpoints/checkpoint_*.pt"), key=lambda p: int(p.stem.rpartition("_")[2] or 0))
+    if not found:
+        raise StoreError(f"resume {run_dir}: no BenchMARL checkpoint yet (one is written at every evaluation); train anew", param="resume")
+    parsed = parse_settings(algorithm, {})
+    for section in SECTIONS:
+        parsed[section] = dict(cfg["benchmarl"].get(section) or {})
+    total = steps or int(cfg["total_steps"])
+    return profile, algorithm, parsed, int(cfg["seed"]), total, dict(prev.meta), found[-1]
+
+
+def _go(run_dir: Path, profile: Profile, algorithm: str, parsed: dict, seed: int, steps: int, device: str, winds, progress,
+        meta_prev: dict | None, restore: Path | None) -> dict:  # fmt: skip
+    """The training itself, into a run folder that is set up and locked."""
+    decision_steps, decisions = profile.qmix.decision_interval_steps, _decisions(profile)
+    exp_cfg, alg_cfg, model_cfg = build_configs(algorithm, profile, parsed, steps, run_dir, device, decisions)
+    # BenchMARL's own checkpoint at every evaluation and at the end, for --resume (the newest one kept)
+    exp_cfg.checkpoint_interval, exp_cfg.keep_checkpoints_num, exp_cfg.checkpoint_at_end = exp_cfg.evaluation_interval, 1, True
+    (run_dir / "benchmarl").mkdir(exist_ok=True)
+    task = RlhabTask.from_profile(profile)
+    task._winds = winds
+    frames_done = None
+    if restore is not None:
+        frames_done = int(restore.stem.rpartition("_")[2])
+        exp_cfg.restore_file = str(restore)
+        task.train_first_round = frames_done // (exp_cfg.n_envs_per_worker(alg_cfg.on_policy()) * decisions)
+    on_policy = alg_cfg.on_policy()
+    meta = {
+        **run_header(TRAIN_KIND, algorithm, profile.name, profile.agents, seed, 0, {"forecast": winds.forecast.source, "truth": winds.truth.source},
+                     (meta_prev or {}).get("created")),
+        "algorithm": algorithm,
+        "versions": {p: version(p) for p in ("benchmarl", "torchrl", "tensordict", "torch")},
+        "config": {"algorithm": algorithm, "seed": seed, "total_steps": steps, "decision_interval_steps": decision_steps,
+                   "reward_scale": task.config["reward_scale"], "device": device, "benchmarl": parsed,
+                   "frames_per_batch": exp_cfg.collected_frames_per_batch(on_policy), "max_n_frames": exp_cfg.max_n_frames},
+        "train_seed": TRAIN_SEED_OFFSET + seed,
+        "eval_seed": EVAL_SEED_OFFSET + seed,
+        "torch_threads": torch.get_num_threads(),
+        "status": "running",
+    }  # fmt: skip
+    if meta_prev is not None:
+        meta.update(wall_s=meta_prev.get("wall_s"), best_eval_episode_reward=meta_prev.get("best_eval_episode_reward"),
+                    resumed_from_env_steps=frames_done * decision_steps)  # fmt: skip
+    run = _Run(run_dir, algorithm, task.config["reward_scale"], decision_steps, decisions, meta, progress, frames_done)
+    experiment = Experiment(task=task, algorithm_config=alg_cfg, model_config=model_cfg, critic_model_config=model_cfg, seed=seed,
+                            config=exp_cfg, callbacks=[_Log(run)])  # fmt: skip
+    run.write("running", experiment)
+    try:
+        experiment.run()
+    except KeyboardInterrupt:  # BenchMARL closed the experiment; its newest checkpoint continues with --resume
+        run.write("interrupted", experiment)
+        raise
+    _save(checkpoint_path(run_dir, "last"), export_actor(experiment, algorithm, decision_steps, run.env_steps(experiment)))
+    if not checkpoint_path(run_dir, "best").exists():
+        _save(checkpoint_path(run_dir, "best"), export_actor(experiment, algorithm, decision_steps, run.env_steps(experiment)))
+    done = experiment.total_frames >= exp_cfg.max_n_frames
+    run.write("finished" if done else "interrupted", experiment)
     return {"run_dir": run_dir, **meta}

@@ -51,22 +51,24 @@ BOOL_INFOS = ("inside", "outside_data")
 
 def make_env(profile: str | Profile, num_envs: int, seed: int, overrides: dict | None = None, device: str = "cpu",
              layout: str = "flat", *, winds: WindPair | None = None, store=None, reward_scale: float = 1.0,
-             seed_offset: int = 0, decision_steps: int = 1) -> "RlhabTorchEnv":  # fmt: skip
+             seed_offset: int = 0, decision_steps: int = 1, first_round: int = 0) -> "RlhabTorchEnv":  # fmt: skip
     """The native batched env of a profile (bundled name, path or Profile); see the module's table.
 
     `winds`: a loaded pair to share between envs; `reward_scale` multiplies the reward;
     `seed_offset` is added to `seed` and to every later `set_seed` (training envs draw their
     episodes from seeds apart from the baseline's, whatever seed a framework sets); one step of
     the env holds the actions for `decision_steps` simulator steps and sums their rewards (it
-    must divide ``episode.steps``; the infos count simulator steps)."""
-    return RlhabTorchEnv(profile, num_envs, seed, overrides, device, layout, winds, store, reward_scale, seed_offset, decision_steps)
+    must divide ``episode.steps``; the infos count simulator steps); `first_round` k0 makes
+    sub-env e's first episode episode k0 E + e (a resumed training goes on where it stopped)."""
+    return RlhabTorchEnv(profile, num_envs, seed, overrides, device, layout, winds, store, reward_scale, seed_offset, decision_steps,
+                         first_round)  # fmt: skip
 
 
 class RlhabTorchEnv(EnvBase):
     """`num_envs` episodes of the coverage task as one TorchRL env (group "agents" of shape [E, N])."""
 
     def __init__(self, profile, num_envs: int, seed: int, overrides=None, device="cpu", layout="flat", winds=None, store=None,
-                 reward_scale: float = 1.0, seed_offset: int = 0, decision_steps: int = 1):  # fmt: skip
+                 reward_scale: float = 1.0, seed_offset: int = 0, decision_steps: int = 1, first_round: int = 0):  # fmt: skip
         E = check_int("num_envs", num_envs, 1, MAX_ENVS)
         if layout not in ("flat", "set"):
             raise ValueError(f"layout {layout!r} is not supported (allowed: flat, set)")
@@ -86,7 +88,8 @@ class RlhabTorchEnv(EnvBase):
         self.agent_names = [f"balloon_{i}" for i in range(self.n_agents)]
         self.seed_offset = check_seed(seed_offset, "seed_offset")
         self.episode_seed = check_seed(self.seed_offset + check_seed(seed))
-        self.started = np.zeros(E, dtype=np.int64)  # episodes each sub-env has started
+        self.first_round = check_int("first_round", first_round, 0, 1 << 40)
+        self.started = np.full(E, self.first_round, dtype=np.int64)  # episodes each sub-env has started
         self.state: SimState | None = None
         self._make_specs()
 
@@ -122,9 +125,9 @@ class RlhabTorchEnv(EnvBase):
 
     # ---- the RL contract --------------------------------------------------------------------
     def _set_seed(self, seed: int | None) -> None:
-        """Episode 0 of seed_offset + `seed` is next for sub-env 0 (1 for sub-env 1, ...), as at construction."""
+        """Episode first_round E of seed_offset + `seed` is next for sub-env 0 (+ 1 for sub-env 1, ...), as at construction."""
         self.episode_seed = check_seed(self.seed_offset + check_seed(0 if seed is None else int(seed)))
-        self.started[:] = 0
+        self.started[:] = self.first_round
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         E = self.n_envs
