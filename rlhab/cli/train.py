@@ -23,7 +23,7 @@ def register(app: typer.Typer) -> None:
         device: str = typer.Option("cpu", "--device", help="cpu or cuda"),
         threads: Optional[int] = typer.Option(None, "--threads", help="torch CPU threads (default: 1, which never oversubscribes shared cores)"),
         algorithm: str = typer.Option("qmix", "--algorithm", help="qmix (rlhab's own) or a BenchMARL algorithm: mappo, ippo, masac, isac, "
-                                      "qmix-benchmarl, vdn-benchmarl, iql-benchmarl (needs rlhab[benchmarl]; --set benchmarl.SECTION.KEY=VALUE)"),
+                                      "qmix-benchmarl, vdn-benchmarl, iql-benchmarl (needs the benchmarl extra; --set benchmarl.SECTION.KEY=VALUE)"),
     ) -> None:
         """Train QMIX (centralised training, decentralised execution); Ctrl-C saves and stops, --resume continues."""
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
