@@ -56,6 +56,9 @@ SECTIONS = ("experiment", "algorithm", "model")
 FIXED = ("save_folder", "restore_file", "loggers", "create_json", "render", "evaluation_static", "checkpoint_interval",
          "checkpoint_at_end", "sampling_device", "train_device", "buffer_device")  # fmt: skip
 DEFAULT_ENVS = 16
+# BenchMARL's default replay of 1 M frames holds every observation and state as float32: ~12 KB a
+# frame for six balloons (12 GB); rlhab's off-policy default is a tenth of that
+DEFAULT_MEMORY_FRAMES = 100_000
 
 
 def check_algorithm(name: str) -> str:
@@ -122,7 +125,7 @@ def build_configs(algorithm: str, profile: Profile, settings: dict, steps: int, 
         "evaluation_interval": max(1, round(q.eval_interval_steps / q.decision_interval_steps / per_batch)) * per_batch,
         "evaluation_episodes": q.eval_episodes, "evaluation_static": True, "loggers": [], "create_json": True, "render": False,
         "save_folder": str(run_dir / "benchmarl"), "checkpoint_interval": 0, "checkpoint_at_end": False,
-        "sampling_device": device, "train_device": device, "buffer_device": device,
+        "sampling_device": device, "train_device": device, "buffer_device": device, "off_policy_memory_size": DEFAULT_MEMORY_FRAMES,
     }  # fmt: skip
     for k, v in {**base, **settings["experiment"]}.items():
         setattr(exp, k, v)
