@@ -25,9 +25,10 @@ LAYERS: list[tuple[str, ...]] = [
     ("rlhab.observe", "rlhab.observe_set", "rlhab.metrics", "rlhab.render"),
     ("rlhab.controllers", "rlhab.rollout", "rlhab.env"),
     ("rlhab.marl.networks", "rlhab.marl.replay", "rlhab.marl.vec", "rlhab.marl.qmix", "rlhab.marl.policy", "rlhab.marl.generic", "rlhab.marl"),
+    ("rlhab.integrations.torchrl", "rlhab.integrations"),
     ("rlhab.runs",),
-    ("rlhab.baseline", "rlhab.marl.run", "rlhab.marl.evaluate"),
-    ("rlhab.report", "rlhab.bench", "rlhab.sweep"),
+    ("rlhab.baseline", "rlhab.marl.run", "rlhab.marl.evaluate", "rlhab.integrations.benchmarl", "rlhab.integrations.benchmarl_run"),
+    ("rlhab.report", "rlhab.bench", "rlhab.sweep", "rlhab.integrations.bench"),
     ("rlhab.cli",),
     ("rlhab",),
 ]
