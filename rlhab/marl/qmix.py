@@ -29,8 +29,6 @@ from __future__ import annotations
 import contextlib
 import copy
 import math
-import signal
-import threading
 import time
 from dataclasses import dataclass
 from typing import Callable, Literal, NamedTuple
@@ -42,9 +40,11 @@ from torch import nn
 
 from rlhab.errors import RlhabError
 from rlhab.marl.decode_process import Decoding
+from rlhab.marl.demos import demo_diagnostics, demonstrate, large_margin_loss, margin_weights
 from rlhab.marl.diagnostics import mixer_diagnostics
 from rlhab.marl.numerics import flush_denormals
 from rlhab.marl.set_networks import build_networks
+from rlhab.marl.stopping import StopFlag
 from rlhab.marl.replay import ReplayBuffer
 from rlhab.marl.schedules import linear_epsilon, linear_lr
 from rlhab.marl.targets import AheadTargets, ahead_targets, double_q_targets
@@ -123,6 +123,7 @@ class Batch(NamedTuple):
     x_next: torch.Tensor  # [B, N, D + N] agent inputs at t + 1
     next_state: torch.Tensor  # [B, S]
     terminated: torch.Tensor  # [B] bool
+    demo: torch.Tensor | None = None  # [B, N] the margin loss's weight of each agent of each row (qmix.demo_loss margin)
 
 
 class QLearner:
@@ -144,6 +145,7 @@ class QLearner:
         # fused: one kernel for all parameters (about 1.3x faster updates on CPU)
         self.optimizer = torch.optim.Adam(self.params, lr=cfg.lr, fused=True)
         self.updates = 0
+        self.demo_margins: list[float] = []  # the margin loss of each update that had one, for metrics.csv
 
     def greedy(self, obs: np.ndarray) -> np.ndarray:
         """obs [E, N, D] -> greedy actions [E, N]: each agent on its own observation."""
@@ -158,12 +160,12 @@ class QLearner:
         random_a = rng.integers(0, self.n_actions, greedy.shape)
         return np.where(explore, random_a, greedy)
 
-    def prepare(self, obs, state, action, reward, next_obs, next_state, terminated) -> Batch:
+    def prepare(self, obs, state, action, reward, next_obs, next_state, terminated, demo=None) -> Batch:
         """One update's inputs from a batch (tensors on the device): the agent inputs with their ids
         built once (s' serves the online and the target network), actions as indices, the scaled
         reward. Pure, so a second thread may prepare the next batch while `learn` runs."""
         return Batch(self.agent.inputs(obs), state, action.long().unsqueeze(-1), reward * self.cfg.reward_scale,
-                     self.agent.inputs(next_obs), next_state, terminated)  # fmt: skip
+                     self.agent.inputs(next_obs), next_state, terminated, demo)  # fmt: skip
 
     def update(self, obs, state, action, reward, next_obs, next_state, terminated) -> tuple[float, float]:
         """One TD step on a batch (tensors on the device); returns (loss, mean Q_tot)."""
@@ -178,11 +180,16 @@ class QLearner:
                                  b.reward, b.terminated, cfg.gamma)  # fmt: skip
         else:
             y = ahead_targets(self.agent.net, self.target_mixer, b.x_next, *ahead, b.reward, b.terminated, cfg.gamma)
-        q_taken = self.agent.net(b.x).gather(-1, b.action).squeeze(-1)  # [B, N]
+        q_all = self.agent.net(b.x)  # [B, N, A]
+        q_taken = q_all.gather(-1, b.action).squeeze(-1)  # [B, N]
         if hasattr(self.mixer, "observe_states"):  # qmix.state_norm: running learns the batch's states
             self.mixer.observe_states(b.state)
         q_tot = self.mixer(q_taken, b.state)  # [B, K]
-        loss = nn.functional.mse_loss(q_tot, y)
+        loss = td = nn.functional.mse_loss(q_tot, y)
+        if b.demo is not None:  # DQfD's large-margin loss on the demonstration rows, per agent before mixing
+            margin = large_margin_loss(q_all, b.action, b.demo, cfg.demo_margin)
+            loss = td + cfg.demo_loss_weight * margin
+            self.demo_margins.append(float(margin.detach()))
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         nn.utils.clip_grad_norm_(self.params, cfg.grad_clip)
@@ -198,7 +205,7 @@ class QLearner:
                         tbuf.copy_(buf)
         elif self.updates % cfg.target_update_interval == 0:
             self.sync_target()
-        return float(loss.detach()), float(q_tot.detach().mean())
+        return float(td.detach()), float(q_tot.detach().mean())
 
     def set_lr(self, lr: float) -> None:
         for group in self.optimizer.param_groups:
@@ -243,7 +250,8 @@ class Trainer:
         # the helper process also computes the target networks' half of each batch's TD target
         self.ahead = AheadTargets(venv.decode, self.learner) if AheadTargets.eligible(self.learner) else None
         self.decoding = Decoding(venv.decode, self.overlap, helper=self.ahead)
-        self.replay = ReplayBuffer(cfg.buffer_size, venv.replay_fields, venv.n_agents)
+        self.replay = ReplayBuffer(cfg.buffer_size, venv.replay_fields, venv.n_agents, demo_column=cfg.demonstrations != "none")
+        self.demonstrated: dict | None = None  # what `rlhab.marl.demos.demonstrate` flew and pre-trained, once a run
         self.act_rng, self.sample_rng = _rng(cfg.seed, 1), _rng(cfg.seed, 2)
         self.env_steps = 0
         self.episodes = 0
@@ -281,7 +289,11 @@ class Trainer:
         """n updates on n batches sampled together, each decoded on its own (small arrays stay in
         cache), batch k + 1 while update k runs where `overlap` says so (`Decoding`): the same
         rows, the same numbers, in every mode."""
-        B, rows = self.cfg.batch_size, self.replay.sample(n * self.cfg.batch_size, self.sample_rng)
+        self._learn_rows(self.replay.sample(n * self.cfg.batch_size, self.sample_rng), n)
+
+    def _learn_rows(self, rows: dict[str, np.ndarray], n: int) -> None:
+        """n updates on n * batch_size sampled rows, batch by batch."""
+        B = self.cfg.batch_size
         chunks = [{name: a[k * B : (k + 1) * B] for name, a in rows.items()} for k in range(n)]
         for chunk, decoded in self.decoding.each(chunks):
             self.recent_losses.append(self.learner.learn(*self._batch(chunk, decoded)))
@@ -290,7 +302,8 @@ class Trainer:
         """The update's Batch, and the target half of its TD target where the helper computed it."""
         t = lambda a: torch.as_tensor(np.ascontiguousarray(a), device=self.learner.device)  # noqa: E731
         (obs, state, next_obs, next_state), ahead = self.ahead.split(decoded, t) if self.ahead else (decoded[:4], None)
-        batch = self.learner.prepare(t(obs), t(state), t(rows["action"]), t(rows["reward"]), t(next_obs), t(next_state), t(rows["terminated"]))
+        demo = t(margin_weights(rows, self.venv.n_agents)) if self.cfg.demo_loss == "margin" else None
+        batch = self.learner.prepare(t(obs), t(state), t(rows["action"]), t(rows["reward"]), t(next_obs), t(next_state), t(rows["terminated"]), demo)
         return batch, ahead
 
     def close(self) -> None:
@@ -317,6 +330,8 @@ class Trainer:
             "rng": {"act": self.act_rng.bit_generator.state, "sample": self.sample_rng.bit_generator.state},
             "env": self.venv.state_dict(),
         }
+        if self.demonstrated is not None:  # only runs with demonstrations: other checkpoints stay as they were
+            sd["counters"].update(demonstrated=self.demonstrated, demo_margins=self.learner.demo_margins)
         if with_replay:
             sd["replay"] = self.replay.state_dict()
         return sd
@@ -337,6 +352,8 @@ class Trainer:
         self.update_credit, self.best_score, self.wall_s = float(c["update_credit"]), float(c["best_score"]), float(c["wall_s"])
         self.recent_episodes = [dict(e) for e in c["recent_episodes"]]
         self.recent_losses = [tuple(x) for x in c["recent_losses"]]
+        self.demonstrated = dict(c["demonstrated"]) if c.get("demonstrated") is not None else None
+        self.learner.demo_margins = [float(m) for m in c.get("demo_margins", [])]
         self.act_rng.bit_generator.state = sd["rng"]["act"]
         self.sample_rng.bit_generator.state = sd["rng"]["sample"]
         try:
@@ -353,30 +370,6 @@ def policy_spec(venv: VecEnv) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------
-class StopFlag:
-    """Ctrl-C (SIGINT) during training asks the loop to stop at the end of the iteration, so a
-    checkpoint can be written from a consistent state; a second Ctrl-C interrupts at once."""
-
-    def __init__(self):
-        self.set = False
-        self._previous = None
-
-    def __enter__(self) -> "StopFlag":
-        if threading.current_thread() is threading.main_thread():
-            self._previous = signal.getsignal(signal.SIGINT)
-            signal.signal(signal.SIGINT, self._handle)
-        return self
-
-    def _handle(self, signum, frame) -> None:
-        if self.set:
-            raise KeyboardInterrupt
-        self.set = True
-
-    def __exit__(self, *exc) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
-
-
 @dataclass
 class Callbacks:
     """Hooks of a run (all optional): `on_log(trainer, row)` every log interval, `on_eval(trainer)`
@@ -401,6 +394,8 @@ def train(cfg: QMIXConfig, venv: VecEnv, callbacks: Callbacks | None = None, tra
     cb = callbacks or Callbacks()
     tr = trainer or Trainer(cfg, venv)
     tr.interrupted = False
+    if cfg.demonstrations != "none" and tr.demonstrated is None:
+        demonstrate(tr)  # the controller's episodes into replay and the pre-training, before the first step
     with StopFlag() as stop:
         t0, wall0 = time.perf_counter(), tr.wall_s
         while tr.env_steps < cfg.total_steps and not stop.set:
@@ -414,7 +409,7 @@ def train(cfg: QMIXConfig, venv: VecEnv, callbacks: Callbacks | None = None, tra
             if cb.on_log and (_crossed(before, tr.env_steps, cfg.log_interval_steps) or last):
                 loss, q = tr.pop_losses()
                 cb.on_log(tr, {**_episode_means(recent, "charts/"), "charts/epsilon": tr.epsilon,
-                               "losses/td_loss": loss, "losses/q_mean": q, **mixer_diagnostics(tr)})  # fmt: skip
+                               "losses/td_loss": loss, "losses/q_mean": q, **mixer_diagnostics(tr), **demo_diagnostics(tr)})  # fmt: skip
             is_best = False
             if cb.on_eval and (_crossed(before, tr.env_steps, cfg.eval_interval_steps) or last):
                 score = cb.on_eval(tr)

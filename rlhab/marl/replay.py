@@ -18,43 +18,64 @@ from rlhab.errors import RlhabError
 FieldSpec = dict[str, tuple[tuple[int, ...], np.dtype]]
 
 
+DEMO = "demo"  # the column that marks demonstration rows (`qmix.demonstrations`), only where there are any
+
+
 class ReplayBuffer:
-    def __init__(self, capacity: int, fields: FieldSpec, n_agents: int):
+    """`capacity` rows; with `demo_column` a boolean column `demo` marks demonstration rows, and
+    `keep()` makes the rows added so far permanent: the ring then wraps over the rest only."""
+
+    def __init__(self, capacity: int, fields: FieldSpec, n_agents: int, demo_column: bool = False):
         self.capacity = int(capacity)
         spec: FieldSpec = dict(fields)
         spec["action"] = ((n_agents,), np.dtype(np.int8))
         spec["reward"] = ((), np.dtype(np.float32))
         spec["terminated"] = ((), np.dtype(np.bool_))
+        if demo_column:
+            spec[DEMO] = ((), np.dtype(np.bool_))
         self.spec = spec
         self.data = {k: np.zeros((self.capacity, *shape), dtype=dt) for k, (shape, dt) in spec.items()}
         self.pos = 0
         self.size = 0
+        self.kept = 0  # rows at the front that are never overwritten (the demonstrations)
+
+    def keep(self) -> int:
+        """Make every row added so far permanent (before the ring has wrapped); returns their count."""
+        if self.size >= self.capacity:
+            raise RlhabError(f"buffer_size {self.capacity}: the demonstrations fill the replay; it must hold more rows than they take",
+                             param="buffer_size")  # fmt: skip
+        self.kept = self.size
+        return self.kept
 
     def bytes_per_transition(self) -> int:
         return sum(int(np.prod(shape, dtype=np.int64)) * np.dtype(dt).itemsize for shape, dt in self.spec.values())
 
     def add(self, rows: dict[str, np.ndarray]) -> None:
         """Append a batch of transitions: each field [n, ...]."""
-        n = len(rows["reward"])
-        idx = (self.pos + np.arange(n)) % self.capacity
+        n, k0, ring = len(rows["reward"]), self.kept, self.capacity - self.kept
+        idx = k0 + (self.pos - k0 + np.arange(n)) % ring
         for k, arr in self.data.items():
-            arr[idx] = rows[k]
-        self.pos = int((self.pos + n) % self.capacity)
+            arr[idx] = rows[k] if k != DEMO or DEMO in rows else False  # the trainer's own rows are no demonstrations
+        self.pos = int(k0 + (self.pos - k0 + n) % ring)
         self.size = int(min(self.size + n, self.capacity))
 
-    def sample(self, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
-        idx = rng.integers(0, self.size, n)
+    def sample(self, n: int, rng: np.random.Generator, kept_only: bool = False) -> dict[str, np.ndarray]:
+        """n rows drawn uniformly (with replacement) from the filled rows, or from the kept ones only."""
+        idx = rng.integers(0, self.kept if kept_only else self.size, n)
         return {k: arr[idx] for k, arr in self.data.items()}
 
     # ---- checkpoints: torch tensors only, so torch.load(weights_only=True) reads them -----------
     def state_dict(self) -> dict:
         # the ring's order is kept as is: only the filled part is written
-        return {
+        sd = {
             "capacity": self.capacity,
             "pos": self.pos,
             "size": self.size,
             "fields": {k: torch.from_numpy(np.ascontiguousarray(arr[: self.size])) for k, arr in self.data.items()},
         }
+        if self.kept:  # written only where there are kept rows: other checkpoints stay as they were
+            sd["kept"] = self.kept
+        return sd
 
     def load_state_dict(self, sd: dict) -> None:
         if int(sd["capacity"]) != self.capacity:
@@ -66,6 +87,6 @@ class ReplayBuffer:
         if set(sd["fields"]) != set(self.data):
             raise RlhabError(f"replay checkpoint: fields {', '.join(sorted(sd['fields']))} are not this environment's "
                              f"({', '.join(sorted(self.data))})")  # fmt: skip
-        self.pos, self.size = int(sd["pos"]), int(sd["size"])
+        self.pos, self.size, self.kept = int(sd["pos"]), int(sd["size"]), int(sd.get("kept", 0))
         for k, t in sd["fields"].items():
             self.data[k][: self.size] = t.numpy()

@@ -186,6 +186,8 @@ def _train(run_dir: Path, profile: Profile, cfg: QMIXConfig, ckpt: dict | None, 
         meta.update(status=status, env_steps=tr.env_steps, episodes=tr.episodes, updates=tr.learner.updates,
                     wall_s=round(tr.wall_s, 1), peak_rss_mb=peak_rss_mb(), best_eval_episode_reward=None if math.isinf(tr.best_score) else tr.best_score,
                     updated=utc_now())  # fmt: skip
+        if tr.demonstrated is not None:  # what the demonstrating controller flew, and the pre-training
+            meta["demonstrations"] = tr.demonstrated
         write_train_meta(run_dir, meta)
 
     write_meta(trainer, "running")

@@ -29,10 +29,12 @@ from rlhab.rewards import reward_function
 from rlhab.sim import SimState, Simulator
 from rlhab.views import ForecastView
 
-# training episodes and the trainer's held-out evaluation episodes come from seeds apart from
-# the ones `rlhab baseline/evaluate --seed S` fly, so no evaluation episode is ever trained on
+# training episodes, the trainer's held-out evaluation episodes and the demonstrations
+# (`qmix.demonstrations`) come from seeds apart from each other and from the ones
+# `rlhab baseline/evaluate --seed S` fly, so no evaluation episode is ever trained on
 TRAIN_SEED_OFFSET = 1 << 40
 EVAL_SEED_OFFSET = 2 << 40
+DEMO_SEED_OFFSET = 3 << 40
 
 
 @dataclass

@@ -2,34 +2,21 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal, get_args
+from typing import Any, Literal
 
 import numpy as np
 import shapely
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_serializer, model_validator
+from pydantic import BaseModel, Field, ValidationInfo, field_validator, model_serializer, model_validator
 
 from rlhab.errors import shown
-from rlhab.profile.limits import MAX_LAYER_WIDTH, MAX_PLAN_STEPS, STEPS_MAX, Seed
+from rlhab.profile.base import _Section
+from rlhab.profile.learner import QMIXSection
+from rlhab.profile.limits import MAX_PLAN_STEPS, Seed
 from rlhab.geometry.frame import KM_PER_DEG
 from rlhab.regions import build_region
 from rlhab.regions import parse as region_parse
 from rlhab.rewards import REWARDS
-
-
-class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=False, allow_inf_nan=False)  # every float finite
-
-    @field_validator("*", mode="before")
-    @classmethod
-    def _no_bool_numbers(cls, v: Any, info: ValidationInfo) -> Any:
-        """YAML reads yes/no/true as booleans, which pydantic would quietly take as 1 and 0."""
-        ann = cls.model_fields[info.field_name].annotation
-        if ann is not bool and bool not in get_args(ann):
-            items = v if isinstance(v, (list, tuple)) else [v]
-            if any(isinstance(x, bool) for x in items):
-                raise ValueError("true/false (YAML also reads yes/no/on/off so) is not allowed here")
-        return v
 
 
 class RecordedFile(_Section):
@@ -290,72 +277,6 @@ class BaselineSection(_Section):
     altitude_tolerance_km: float = Field(0.15, ge=0.0, le=60.0, description="maintain when this close to the target altitude")
 
 
-class QMIXSection(_Section):
-    """The learner's settings: the one place of their defaults and bounds. A profile's `qmix:`
-    section is this; `rlhab.marl.QMIXConfig` is this plus a run's seed and device.
-
-    The defaults are settings that learn within a practical CPU budget; the paper's values are
-    noted where they differ (4 x 256 agent layers, lr 1e-6, raw rewards, epsilon decay over 2 M
-    steps). decision_interval_steps defaults to 1, every step a decision, as on any PettingZoo
-    env; the bundled profiles hold actions 10 steps.
-    """
-
-    mixer: Literal["qmix", "vdn", "none"] = "qmix"
-    agent_net: Literal["mlp", "set"] = Field("mlp", description="mlp: the paper's network, one team size; set: teammates as a set, any team size (rlhab.marl.set_networks)")
-    train_agents: tuple[int, int] | None = Field(None, description="[min, max] team size drawn per training episode (agent_net set only); None: the profile's agents")
-    total_steps: int = Field(2_000_000, ge=1, le=STEPS_MAX, description="environment steps (one step of one episode)")
-    lr: float = Field(5e-4, gt=0.0, le=1.0, description="paper: 1e-6")
-    lr_end: float | None = Field(None, gt=0.0, le=1.0, description="learning rate reached after lr_decay_steps, linearly from lr; None: lr throughout")
-    lr_decay_steps: int = Field(2_000_000, ge=1, le=STEPS_MAX, description="environment steps of the decay to lr_end (then lr_end stays)")
-    batch_size: int = Field(128, ge=1, le=65_536, description="transitions per gradient update")
-    buffer_size: int = Field(1_000_000, ge=1, le=10_000_000, description="transitions the replay holds (allocated up front)")
-    gamma: float = Field(0.99, ge=0.0, le=1.0, description="discount per decision")
-    decision_interval_steps: int = Field(1, ge=1, le=1000, description="steps an action is held (the bundled profiles: 10, like the baseline's reassign interval)")
-    epsilon_start: float = Field(1.0, ge=0.0, le=1.0)
-    epsilon_end: float = Field(0.05, ge=0.0, le=1.0)
-    epsilon_decay_steps: int = Field(500_000, ge=1, le=STEPS_MAX, description="paper: 2 M")
-    target_update_interval: int = Field(200, ge=1, le=STEPS_MAX, description="updates between hard target copies")
-    tau: float = Field(0.0, ge=0.0, le=1.0, description="soft target update rate per update; 0 = hard copies")
-    hidden_sizes: tuple[int, ...] = Field((128, 128), min_length=1, max_length=16, description="paper: [256, 256, 256, 256]")
-    mixer_embed_dim: int = Field(64, ge=1, le=MAX_LAYER_WIDTH)
-    hyper_activation: Literal["relu", "leaky_relu", "elu"] = Field("relu", description="the qmix mixer's hypernetwork hidden activation: relu (the paper's), leaky_relu (slope 0.01) or elu")
-    state_norm: Literal["none", "layernorm", "running"] = Field("none", description="what the state (set: each balloon's block) goes through ahead of the qmix mixer's hypernetworks: none, layernorm (each state on its own mean and spread) or running (each value on its running mean and std over the training's states, clipped to +-5)")
-    num_envs: int = Field(64, ge=1, le=65_536, description="episodes simulated in parallel")
-    updates_per_env_step: float = Field(0.025, gt=0.0, le=64.0, description="gradient updates per environment step (one step of one episode), whatever num_envs is")
-    grad_clip: float = Field(10.0, gt=0.0)
-    learning_starts: int = Field(10_000, ge=0, le=STEPS_MAX)
-    reward_scale: float = Field(0.01, gt=0.0, description="rewards are multiplied by this in the TD target (paper: 1)")
-    eval_interval_steps: int = Field(100_000, ge=1, le=STEPS_MAX)
-    eval_episodes: int = Field(16, ge=1, le=65_536)
-    checkpoint_interval_steps: int = Field(100_000, ge=1, le=STEPS_MAX)
-    log_interval_steps: int = Field(10_000, ge=1, le=STEPS_MAX, description="environment steps between metrics.csv rows")
-
-    @field_validator("hidden_sizes")
-    @classmethod
-    def _hidden(cls, v: tuple[int, ...]) -> tuple[int, ...]:
-        if any(h < 1 for h in v):
-            raise ValueError("must be a list of positive layer widths")
-        if any(h > MAX_LAYER_WIDTH for h in v):
-            raise ValueError(f"layer widths are at most {MAX_LAYER_WIDTH:,}")
-        return v
-
-    @field_validator("hyper_activation", "state_norm")
-    @classmethod
-    def _hypernetworks(cls, v: str, info: ValidationInfo) -> str:
-        if v != cls.model_fields[info.field_name].default and info.data.get("mixer") != "qmix":
-            raise ValueError(f"needs qmix.mixer qmix (mixer {info.data.get('mixer')} has no hypernetworks)")
-        return v
-
-    @field_validator("train_agents")
-    @classmethod
-    def _team_range(cls, v: tuple[int, int] | None, info: ValidationInfo) -> tuple[int, int] | None:
-        if v is not None and not (1 <= v[0] <= v[1] <= 64):
-            raise ValueError("must be [min, max] team sizes with 1 <= min <= max <= 64")
-        if v is not None and info.data.get("agent_net") != "set":
-            raise ValueError("needs qmix.agent_net set (an mlp network flies one team size)")
-        return v
-
-
 class Profile(_Section):
     """A whole mission: team, region, episode, winds, observation, reward, controllers."""
 
@@ -378,6 +299,24 @@ class Profile(_Section):
             raise ValueError(
                 f"region.sensor_radius_km = {r.sensor_radius_km:g} is not allowed: must be at most twice "
                 f"region.coverage_radius_km ({2 * r.coverage_radius_km:g} km)"
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _demonstrations(self) -> "Profile":
+        q, rows = self.qmix, self.qmix.demonstration_rows(self.episode.steps)
+        if rows and rows >= q.buffer_size:
+            raise ValueError(
+                f"qmix.demonstration_episodes = {q.demonstration_episodes} is not allowed: its {rows:,} transitions "
+                f"({self.episode.steps // q.decision_interval_steps} decisions an episode) must leave room in qmix.buffer_size "
+                f"({q.buffer_size:,}): at most {(q.buffer_size - 1) // max(self.episode.steps // q.decision_interval_steps, 1):,} episodes"
+            )
+        interval = {"greedy": ("baseline.reassign_interval_steps", self.baseline.reassign_interval_steps),
+                    "lookahead": ("baseline.lookahead.replan_interval_steps", self.baseline.lookahead.replan_interval_steps)}.get(q.demonstrations)  # fmt: skip
+        if interval and interval[1] % q.decision_interval_steps:
+            raise ValueError(
+                f"qmix.demonstrations {q.demonstrations} is not allowed with {interval[0]} = {interval[1]}: the controller is asked at "
+                f"each decision's first step, so {interval[0]} must be a multiple of qmix.decision_interval_steps ({q.decision_interval_steps})"
             )
         return self
 

@@ -40,7 +40,7 @@ METRICS_COLUMNS = [
     "charts/episode_reward", "charts/group_twr", "charts/separation_ratio", "charts/epsilon",
     "losses/td_loss", "losses/q_mean",
     "eval/episode_reward", "eval/group_twr", "eval/separation_ratio",
-    "diag/hyper_live_frac",
+    "diag/hyper_live_frac", "losses/demo_margin",
 ]  # fmt: skip
 
 

@@ -1,0 +1,113 @@
+"""The `qmix:` section of a profile: the learner's settings, their defaults and bounds."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, ValidationInfo, field_validator, model_serializer
+
+from rlhab.profile.base import _Section
+from rlhab.profile.limits import MAX_LAYER_WIDTH, STEPS_MAX
+
+DEMO_KEYS = ("demonstrations", "demonstration_episodes", "demo_loss", "demo_margin", "demo_loss_weight", "bc_pretrain_updates")
+
+
+class QMIXSection(_Section):
+    """The learner's settings: the one place of their defaults and bounds. A profile's `qmix:`
+    section is this; `rlhab.marl.QMIXConfig` is this plus a run's seed and device.
+
+    The defaults are settings that learn within a practical CPU budget; the paper's values are
+    noted where they differ (4 x 256 agent layers, lr 1e-6, raw rewards, epsilon decay over 2 M
+    steps). decision_interval_steps defaults to 1, every step a decision, as on any PettingZoo
+    env; the bundled profiles hold actions 10 steps.
+    """
+
+    mixer: Literal["qmix", "vdn", "none"] = "qmix"
+    agent_net: Literal["mlp", "set"] = Field("mlp", description="mlp: the paper's network, one team size; set: teammates as a set, any team size (rlhab.marl.set_networks)")
+    train_agents: tuple[int, int] | None = Field(None, description="[min, max] team size drawn per training episode (agent_net set only); None: the profile's agents")
+    total_steps: int = Field(2_000_000, ge=1, le=STEPS_MAX, description="environment steps (one step of one episode)")
+    lr: float = Field(5e-4, gt=0.0, le=1.0, description="paper: 1e-6")
+    lr_end: float | None = Field(None, gt=0.0, le=1.0, description="learning rate reached after lr_decay_steps, linearly from lr; None: lr throughout")
+    lr_decay_steps: int = Field(2_000_000, ge=1, le=STEPS_MAX, description="environment steps of the decay to lr_end (then lr_end stays)")
+    batch_size: int = Field(128, ge=1, le=65_536, description="transitions per gradient update")
+    buffer_size: int = Field(1_000_000, ge=1, le=10_000_000, description="transitions the replay holds (allocated up front)")
+    gamma: float = Field(0.99, ge=0.0, le=1.0, description="discount per decision")
+    decision_interval_steps: int = Field(1, ge=1, le=1000, description="steps an action is held (the bundled profiles: 10, like the baseline's reassign interval)")
+    epsilon_start: float = Field(1.0, ge=0.0, le=1.0)
+    epsilon_end: float = Field(0.05, ge=0.0, le=1.0)
+    epsilon_decay_steps: int = Field(500_000, ge=1, le=STEPS_MAX, description="paper: 2 M")
+    target_update_interval: int = Field(200, ge=1, le=STEPS_MAX, description="updates between hard target copies")
+    tau: float = Field(0.0, ge=0.0, le=1.0, description="soft target update rate per update; 0 = hard copies")
+    hidden_sizes: tuple[int, ...] = Field((128, 128), min_length=1, max_length=16, description="paper: [256, 256, 256, 256]")
+    mixer_embed_dim: int = Field(64, ge=1, le=MAX_LAYER_WIDTH)
+    hyper_activation: Literal["relu", "leaky_relu", "elu"] = Field("relu", description="the qmix mixer's hypernetwork hidden activation: relu (the paper's), leaky_relu (slope 0.01) or elu")
+    state_norm: Literal["none", "layernorm", "running"] = Field("none", description="what the state (set: each balloon's block) goes through ahead of the qmix mixer's hypernetworks: none, layernorm (each state on its own mean and spread) or running (each value on its running mean and std over the training's states, clipped to +-5)")
+    num_envs: int = Field(64, ge=1, le=65_536, description="episodes simulated in parallel")
+    updates_per_env_step: float = Field(0.025, gt=0.0, le=64.0, description="gradient updates per environment step (one step of one episode), whatever num_envs is")
+    grad_clip: float = Field(10.0, gt=0.0)
+    learning_starts: int = Field(10_000, ge=0, le=STEPS_MAX)
+    reward_scale: float = Field(0.01, gt=0.0, description="rewards are multiplied by this in the TD target (paper: 1)")
+    eval_interval_steps: int = Field(100_000, ge=1, le=STEPS_MAX)
+    eval_episodes: int = Field(16, ge=1, le=65_536)
+    checkpoint_interval_steps: int = Field(100_000, ge=1, le=STEPS_MAX)
+    log_interval_steps: int = Field(10_000, ge=1, le=STEPS_MAX, description="environment steps between metrics.csv rows")
+    # learning from a controller (docs/demonstrations.md); at their defaults they are not written, so profile.yaml stays as it was
+    demonstrations: Literal["none", "greedy", "lookahead"] = Field("none", description="the controller that flies episodes of the training seed into the replay before training: none, greedy or lookahead")
+    demonstration_episodes: int = Field(64, ge=1, le=65_536, description="episodes the demonstrating controller flies (all at once), kept in the replay for the whole run")
+    demo_loss: Literal["none", "margin"] = Field("none", description="none, or margin: DQfD's large-margin loss on demonstration rows, per agent on its utilities before mixing")
+    demo_margin: float = Field(0.8, gt=0.0, le=1000.0, description="the margin l(a_E, a) of every action a other than the demonstrated one (scaled Q units)")
+    demo_loss_weight: float = Field(1.0, ge=0.0, le=1000.0, description="weight of the margin loss beside the TD loss")
+    bc_pretrain_updates: int = Field(0, ge=0, le=10_000_000, description="updates on demonstration rows alone (TD + weighted margin) before the first environment step")
+
+    @field_validator("hidden_sizes")
+    @classmethod
+    def _hidden(cls, v: tuple[int, ...]) -> tuple[int, ...]:
+        if any(h < 1 for h in v):
+            raise ValueError("must be a list of positive layer widths")
+        if any(h > MAX_LAYER_WIDTH for h in v):
+            raise ValueError(f"layer widths are at most {MAX_LAYER_WIDTH:,}")
+        return v
+
+    @field_validator("hyper_activation", "state_norm")
+    @classmethod
+    def _hypernetworks(cls, v: str, info: ValidationInfo) -> str:
+        if v != cls.model_fields[info.field_name].default and info.data.get("mixer") != "qmix":
+            raise ValueError(f"needs qmix.mixer qmix (mixer {info.data.get('mixer')} has no hypernetworks)")
+        return v
+
+    @field_validator("demonstration_episodes", "demo_loss", "bc_pretrain_updates")
+    @classmethod
+    def _demonstrated(cls, v, info: ValidationInfo):
+        if v != cls.model_fields[info.field_name].default and info.data.get("demonstrations", "none") == "none":
+            raise ValueError("needs qmix.demonstrations greedy or lookahead (there are no demonstrations to learn from)")
+        return v
+
+    @field_validator("demo_margin", "demo_loss_weight")
+    @classmethod
+    def _margin(cls, v, info: ValidationInfo):
+        if v != cls.model_fields[info.field_name].default and info.data.get("demo_loss", "none") != "margin":
+            raise ValueError("needs qmix.demo_loss margin")
+        return v
+
+    @model_serializer(mode="wrap")
+    def _no_demonstrations(self, handler):
+        """The demonstration keys are written only where they differ from their defaults, so a run
+        without demonstrations writes the profile.yaml (and run.json config) it always did."""
+        data = handler(self)
+        for key in DEMO_KEYS:
+            if key in data and data[key] == type(self).model_fields[key].default:
+                data.pop(key)
+        return data
+
+    def demonstration_rows(self, episode_steps: int) -> int:
+        """Replay rows the demonstrations take: one per decision of every demonstration episode."""
+        return 0 if self.demonstrations == "none" else self.demonstration_episodes * (episode_steps // self.decision_interval_steps)
+
+    @field_validator("train_agents")
+    @classmethod
+    def _team_range(cls, v: tuple[int, int] | None, info: ValidationInfo) -> tuple[int, int] | None:
+        if v is not None and not (1 <= v[0] <= v[1] <= 64):
+            raise ValueError("must be [min, max] team sizes with 1 <= min <= max <= 64")
+        if v is not None and info.data.get("agent_net") != "set":
+            raise ValueError("needs qmix.agent_net set (an mlp network flies one team size)")
+        return v
