@@ -15,15 +15,18 @@ import numpy as np
 import torch
 
 from rlhab.baseline import VoronoiController
-from rlhab.controllers import make_controller
+from rlhab.controllers import QMIXController, make_controller
 from rlhab.errors import RlhabError
 from rlhab.marl.decode_process import default_mode
 from rlhab.marl.networks import AgentNet, build_mixer
+from rlhab.marl.policy import QMIXPolicy
 from rlhab.marl.qmix import QMIXConfig, Trainer, set_torch_threads
 from rlhab.marl.replay import ReplayBuffer
+from rlhab.marl.set_networks import build_agent
 from rlhab.marl.vec import CoverageVecEnv, coverage_replay_fields
 from rlhab.metrics import episode_metrics
 from rlhab.observe import Observer
+from rlhab.observe_set import SetObservation, set_obs_size
 from rlhab.profile import DEFAULT_PROFILE, load_profile
 from rlhab.report.animate import animate_episode
 from rlhab.report.compare import compare_report
@@ -176,7 +179,9 @@ def _bare_updates_per_s(cfg: QMIXConfig, venv, min_seconds: float) -> float:
 def bench_baseline(min_seconds: float = 1.0, repeats: int = 1, batch: int = 128) -> dict:
     """Voronoi/Lloyd baseline on six_agents.yaml: full 2,880-step episodes per minute, flown
     (rollout: Lloyd every re-assignment + greedy control + sim + observations) and scored (metrics);
-    and flown by the lookahead planner (`baseline.controller: lookahead`, its default settings).
+    flown by the lookahead planner (`baseline.controller: lookahead`, its default settings); and
+    flown by a QMIX policy of the profile's network, decentralised (`_random_policy`), on the
+    paper's observation and on `observation.kind: waypoint`.
 
     Quick runs (min_seconds < 1) time a tenth of an episode and scale to full episodes; the
     lookahead, whose cost per step is the same all episode long, is timed on a tenth (quick: a fortieth).
@@ -187,6 +192,7 @@ def bench_baseline(min_seconds: float = 1.0, repeats: int = 1, batch: int = 128)
     steps = full if min_seconds >= 1.0 else max(1, full // 10)
     timed = load_profile(profile, {"episode.steps": steps})
     fly, score, plan = [], [], []
+    policy: dict[str, list] = {"paper": [], "waypoint": []}
     for _ in range(repeats):
         t0 = time.perf_counter()
         traj = rollout(timed, winds, make_controller("greedy", timed), 0, range(batch), batch_size=batch)
@@ -201,6 +207,11 @@ def bench_baseline(min_seconds: float = 1.0, repeats: int = 1, batch: int = 128)
         t3 = time.perf_counter()
         rollout(planned, winds, make_controller("lookahead", planned), 0, range(batch), batch_size=batch)
         plan.append(60.0 * batch * short / full / (time.perf_counter() - t3))
+        for kind, rates in policy.items():
+            flown = load_profile(timed, {"observation.kind": kind})
+            t4 = time.perf_counter()
+            rollout(flown, winds, _random_policy(flown), 0, range(batch), batch_size=batch)
+            rates.append(60.0 * episodes / (time.perf_counter() - t4))
     fly_rate, score_rate = float(np.median(fly)), float(np.median(score))
     return {
         "baseline_agents": profile.agents,
@@ -210,7 +221,24 @@ def bench_baseline(min_seconds: float = 1.0, repeats: int = 1, batch: int = 128)
         "baseline_metrics_episodes_per_min": score_rate,
         "baseline_end_to_end_episodes_per_min": 1.0 / (1.0 / fly_rate + 1.0 / score_rate),
         "lookahead_episodes_per_min": float(np.median(plan)),
+        "policy_episodes_per_min": float(np.median(policy["paper"])),
+        "policy_waypoint_episodes_per_min": float(np.median(policy["waypoint"])),
     }
+
+
+def _random_policy(profile) -> QMIXController:
+    """The profile's QMIX agent network (qmix.agent_net, hidden_sizes), seeded and untrained, flown
+    decentralised as `rlhab evaluate` flies a trained one: each balloon greedy on its own
+    observation, each decision held qmix.decision_interval_steps steps. Trained weights take the
+    same time."""
+    cfg = QMIXConfig.from_profile(profile)
+    observe = SetObservation(profile) if cfg.agent_net == "set" else None
+    obs_size = set_obs_size(profile.observation.levels, profile.agents, profile.observation.kind) if observe else profile.obs_size()
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(0)
+        agent = build_agent(cfg.agent_net, obs_size, profile.agents, 3, cfg.hidden_sizes)
+    spec = {"agent_names": [f"balloon_{i}" for i in range(profile.agents)], "n_agents": profile.agents, "obs_size": obs_size, "n_actions": 3}
+    return QMIXController(QMIXPolicy(agent, spec, cfg.to_dict()), "bench-untrained", cfg.decision_interval_steps, observe)
 
 
 def bench_report(min_seconds: float = 1.0, repeats: int = 1) -> dict:

@@ -15,6 +15,7 @@ from rlhab.marl.schedules import linear_epsilon, linear_lr
 from rlhab.marl.replay import ReplayBuffer
 from rlhab.marl.vec import CoverageVecEnv, ParallelVecEnv, coverage_replay_fields
 from rlhab.profile import QMIXSection
+from rlhab.profile.learner import DEMO_KEYS
 
 
 def _table_net(at_t, at_t1):
@@ -85,7 +86,8 @@ def test_config_is_the_profile_section_plus_seed_and_device():
     assert issubclass(QMIXConfig, QMIXSection)
     assert list(QMIXConfig.model_fields) == [*QMIXSection.model_fields, "seed", "device"]  # run.json's key order
     cfg, section = QMIXConfig(), QMIXSection()
-    assert {k: getattr(cfg, k) for k in QMIXSection.model_fields} == section.model_dump()
+    dumped = section.model_dump()  # the demonstration keys are written only where they differ from their defaults
+    assert {k: getattr(cfg, k) for k in dumped} == dumped and set(QMIXSection.model_fields) - set(dumped) == set(DEMO_KEYS)
     assert cfg.decision_interval_steps == section.decision_interval_steps == 1  # the one default (bundled profiles: 10)
     assert (cfg.seed, cfg.device) == (0, "cpu")
     assert set(get_args(QMIXSection.model_fields["mixer"].annotation)) == set(MIXERS)

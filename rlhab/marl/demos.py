@@ -18,8 +18,10 @@ With `demo_loss: margin` each update adds DQfD's large-margin loss (Hester et al
 
 per agent on its utility before mixing, averaged over the batch's agents (rows that are not
 demonstrations count 0, so its pull fades as the trainer's own rows fill the buffer), times
-`demo_loss_weight`. `bc_pretrain_updates` updates on batches of demonstration rows alone (the TD
-loss plus the weighted margin: DQfD's pre-training) come before the first environment step.
+`demo_loss_weight`. `bc_pretrain_updates` behaviour-cloning updates come before the first
+environment step: the margin loss alone on batches of demonstration rows (DQfD pre-trains with
+its TD loss too; on these rewards that TD loss diverged in pre-training and drowned the margin,
+docs/demonstrations.md).
 """
 
 from __future__ import annotations
@@ -31,12 +33,12 @@ import torch
 
 from rlhab.controllers import make_controller
 from rlhab.errors import RlhabError
+from rlhab.marl.numerics import flush_denormals
 from rlhab.marl.replay import DEMO
 from rlhab.marl.set_vec import coverage_vec_env
 from rlhab.marl.vec import DEMO_SEED_OFFSET
 
 MARGIN_COLUMN = "losses/demo_margin"
-PRETRAIN_CHUNK = 256  # pre-training updates sampled at once
 
 
 def large_margin_loss(q_all: torch.Tensor, action: torch.Tensor, weight: torch.Tensor, margin: float) -> torch.Tensor:
@@ -106,16 +108,25 @@ def fly_demonstrations(trainer) -> dict:
 
 
 def pretrain(trainer, updates: int) -> dict:
-    """`updates` updates on batches of the kept demonstration rows alone; returns their last losses."""
-    t0, left = time.perf_counter(), int(updates)
-    while left:
-        n = min(left, PRETRAIN_CHUNK)
-        trainer._learn_rows(trainer.replay.sample(n * trainer.cfg.batch_size, trainer.sample_rng, kept_only=True), n)
-        left -= n
-    loss, _ = trainer.pop_losses()  # the training's first metrics row holds the training's updates only
-    margin = demo_diagnostics(trainer).get(MARGIN_COLUMN)
+    """`updates` behaviour-cloning updates: the margin loss alone (no TD target, no mixer) on batches
+    of the kept demonstration rows, with the learner's optimiser; the target networks then copy
+    the agent network. Returns the mean margin loss of the last 100 updates."""
+    learner, cfg = trainer.learner, trainer.cfg
+    t = lambda a: torch.as_tensor(np.ascontiguousarray(a), device=learner.device)  # noqa: E731
+    t0, margins = time.perf_counter(), []
+    for _ in range(int(updates)):
+        rows = trainer.replay.sample(cfg.batch_size, trainer.sample_rng, kept_only=True)
+        q_all = learner.agent.net(learner.agent.inputs(t(trainer.venv.decode(rows)[0])))
+        loss = large_margin_loss(q_all, t(rows["action"]).long().unsqueeze(-1), t(margin_weights(rows, trainer.venv.n_agents)), cfg.demo_margin)
+        learner.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(learner.params, cfg.grad_clip)
+        with flush_denormals(learner.device):
+            learner.optimizer.step()
+        margins = (margins + [float(loss.detach())])[-100:]
+    learner.sync_target()
     return {"pretrain_updates": int(updates), "pretrain_wall_s": round(time.perf_counter() - t0, 2),
-            "pretrain_td_loss": loss, "pretrain_demo_margin": margin}  # fmt: skip
+            "pretrain_demo_margin": float(np.mean(margins)) if margins else None}  # fmt: skip
 
 
 def demonstrate(trainer) -> dict:

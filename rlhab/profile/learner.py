@@ -9,7 +9,7 @@ from pydantic import Field, ValidationInfo, field_validator, model_serializer
 from rlhab.profile.base import _Section
 from rlhab.profile.limits import MAX_LAYER_WIDTH, STEPS_MAX
 
-DEMO_KEYS = ("demonstrations", "demonstration_episodes", "demo_loss", "demo_margin", "demo_loss_weight", "bc_pretrain_updates")
+DEMO_KEYS = ("demonstrations", "demonstration_episodes", "demo_loss", "bc_pretrain_updates", "demo_margin", "demo_loss_weight")
 
 
 class QMIXSection(_Section):
@@ -55,9 +55,9 @@ class QMIXSection(_Section):
     demonstrations: Literal["none", "greedy", "lookahead"] = Field("none", description="the controller that flies episodes of the training seed into the replay before training: none, greedy or lookahead")
     demonstration_episodes: int = Field(64, ge=1, le=65_536, description="episodes the demonstrating controller flies (all at once), kept in the replay for the whole run")
     demo_loss: Literal["none", "margin"] = Field("none", description="none, or margin: DQfD's large-margin loss on demonstration rows, per agent on its utilities before mixing")
+    bc_pretrain_updates: int = Field(0, ge=0, le=10_000_000, description="behaviour-cloning updates before the first environment step: the margin loss alone on batches of demonstration rows")
     demo_margin: float = Field(0.8, gt=0.0, le=1000.0, description="the margin l(a_E, a) of every action a other than the demonstrated one (scaled Q units)")
     demo_loss_weight: float = Field(1.0, ge=0.0, le=1000.0, description="weight of the margin loss beside the TD loss")
-    bc_pretrain_updates: int = Field(0, ge=0, le=10_000_000, description="updates on demonstration rows alone (TD + weighted margin) before the first environment step")
 
     @field_validator("hidden_sizes")
     @classmethod
@@ -85,8 +85,9 @@ class QMIXSection(_Section):
     @field_validator("demo_margin", "demo_loss_weight")
     @classmethod
     def _margin(cls, v, info: ValidationInfo):
-        if v != cls.model_fields[info.field_name].default and info.data.get("demo_loss", "none") != "margin":
-            raise ValueError("needs qmix.demo_loss margin")
+        used = info.data.get("demo_loss", "none") == "margin" or (info.field_name == "demo_margin" and info.data.get("bc_pretrain_updates"))
+        if v != cls.model_fields[info.field_name].default and not used:
+            raise ValueError("needs qmix.demo_loss margin" + (" or qmix.bc_pretrain_updates" if info.field_name == "demo_margin" else ""))
         return v
 
     @model_serializer(mode="wrap")
