@@ -221,3 +221,15 @@ def test_a_run_with_demonstrations_records_them_and_resumes_without_flying_again
     monkeypatch.setattr(demos, "fly_demonstrations", lambda tr: pytest.fail("flown again on resume"))
     again = train_run(resume=run, steps=1200, winds=winds6)
     assert again["demonstrations"] == meta["demonstrations"] and again["env_steps"] == 1200
+
+
+# ---- bench: the policy's flight ------------------------------------------------------------------------------
+def test_bench_times_a_policy_flown_decentralised_beside_the_planner(embedded_home):
+    from rlhab.bench import _random_policy, bench_baseline
+
+    profile = load_profile("six_agents.yaml")
+    a, b = _random_policy(profile), _random_policy(profile)
+    assert a.decision_steps == 10 and a.policy.spec["obs_size"] == profile.obs_size() == 6 + 3 * 37 + 5 * 5
+    assert all(torch.equal(x, y) for x, y in zip(a.policy.agent.state_dict().values(), b.policy.agent.state_dict().values()))
+    out = bench_baseline(min_seconds=0.2, batch=2)
+    assert out["policy_episodes_per_min"] > 0 and out["policy_waypoint_episodes_per_min"] > 0 and out["lookahead_episodes_per_min"] > 0
