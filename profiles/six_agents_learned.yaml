@@ -1,5 +1,6 @@
 # six_agents.yaml (the paper's six balloons over central New Mexico in July) with the learning
-# settings that flew best in our study (docs/demonstrations.md); every other key is as there.
+# settings that flew best in our study (docs/demonstrations.md, "Measured": one seed, 100 k steps;
+# not yet shown to reach the planner). Every key not marked "changed" is as in six_agents.yaml.
 # Every key is documented in rlhab/profile/sections.py; `rlhab profile show six_agents.yaml` prints the
 # resolved profile with defaults filled in.
 agents: 6
