@@ -183,7 +183,7 @@ def test_metrics_log_merges_a_step_keeps_rows_to_the_resume_step_and_reads_back(
     log.add(20, {"episodes": 2, "charts/epsilon": 0.25})
     lines = (tmp_path / "metrics.csv").read_text().splitlines()
     assert lines[0].split(",") == METRICS_COLUMNS
-    assert lines[1] == "10,1,,,,,0.5,,,,0.25,," and lines[2] == "20,2,,,,,0.25,,,,,,"
+    assert lines[1] == "10,1,,,,,0.5,,,,0.25,,," and lines[2] == "20,2,,,,,0.25,,,,,,,"
     cols = read_train_metrics(tmp_path / "metrics.csv")
     assert cols["env_steps"].tolist() == [10.0, 20.0] and np.isnan(cols["eval/group_twr"][1])
     MetricsLog(tmp_path, 15)  # a resumed session drops the rows past its checkpoint

@@ -137,7 +137,8 @@ class SweepSpec:
         points = [dict(zip(self.grid, values)) for values in itertools.product(*self.grid.values())]
         trials = (Trial(job, p, s, {k: v for k, v in point.items() if job_reads(job, k)})
                   for p in self.profiles for point in points for s in self.seeds for job in self.jobs)  # fmt: skip
-        return list({t.run: t for t in trials}.values())  # the first of each run folder, in order
+        unique = {(t.job, t.profile, t.seed, json.dumps(t.overrides, sort_keys=True)): t for t in trials}
+        return list(unique.values())  # each trial once, in order (check_runs catches two sharing a folder)
 
     def overrides(self, trial: Trial) -> dict[str, Any]:
         """What a trial's profile is loaded with: the sweep's sets, then its grid point."""
