@@ -17,6 +17,7 @@ import torch
 from rlhab.baseline import VoronoiController
 from rlhab.controllers import QMIXController, make_controller
 from rlhab.errors import RlhabError
+from rlhab.layouts import rollout_observation
 from rlhab.marl.decode_process import default_mode
 from rlhab.marl.networks import AgentNet, build_mixer
 from rlhab.marl.policy import QMIXPolicy
@@ -26,7 +27,7 @@ from rlhab.marl.set_networks import build_agent
 from rlhab.marl.vec import CoverageVecEnv, coverage_replay_fields
 from rlhab.metrics import episode_metrics
 from rlhab.observe import Observer
-from rlhab.observe_set import SetObservation, set_obs_size
+from rlhab.observe_set import set_obs_size
 from rlhab.profile import DEFAULT_PROFILE, load_profile
 from rlhab.report.animate import animate_episode
 from rlhab.report.compare import compare_report
@@ -232,7 +233,7 @@ def _random_policy(profile) -> QMIXController:
     observation, each decision held qmix.decision_interval_steps steps. Trained weights take the
     same time."""
     cfg = QMIXConfig.from_profile(profile)
-    observe = SetObservation(profile) if cfg.agent_net == "set" else None
+    observe = rollout_observation(cfg.agent_net, profile)
     obs_size = set_obs_size(profile.observation.levels, profile.agents, profile.observation.kind) if observe else profile.obs_size()
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(0)

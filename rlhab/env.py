@@ -42,8 +42,8 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from rlhab.observe import Observer, obs_high, state_high
-from rlhab.observe_set import SetObserver, set_obs_high, set_state_high
+from rlhab.layouts import LAYOUTS
+from rlhab.observe import Observer
 from rlhab.profile import Profile, load_profile
 from rlhab.render import render_frame
 from rlhab.rewards import reward_function
@@ -71,16 +71,13 @@ class CoverageEnv(ParallelEnv):
         self.winds = winds if winds is not None else load_winds(self.profile, store)
         self.sim = Simulator(self.profile, self.winds)
         self.view = ForecastView.of(self.sim)
-        if layout not in ("flat", "set"):
-            raise ValueError(f"layout {layout!r} is not supported (allowed: flat, set)")
         self.observer = Observer(self.view, self.profile)
-        self.set_observer = SetObserver(self.view, self.profile) if layout == "set" else None
+        self.relayer = LAYOUTS.builder(layout, "relayer")(self.view, self.profile)  # unknown: one line, a ValueError
         self.reward = reward_function(self.profile.reward)
         self.possible_agents = [f"balloon_{i}" for i in range(self.profile.agents)]
         self.agents: list[str] = []
         N = self.profile.agents
-        obs_hi, state_hi = (obs_high(self.profile), state_high(self.profile)) if layout == "flat" else \
-            (set_obs_high(self.profile, N), set_state_high(self.profile, N))  # fmt: skip
+        obs_hi, state_hi = LAYOUTS.builder(layout, "bounds")(self.profile, N)
         self._obs_space = spaces.Box(0.0, obs_hi, dtype=np.float32)
         self._act_space = spaces.Discrete(3)
         self.state_space = spaces.Box(0.0, state_hi, dtype=np.float32)
@@ -138,9 +135,7 @@ class CoverageEnv(ParallelEnv):
     # ---- helpers ----------------------------------------------------------------------------
     def _layout(self):
         """What the agents see in this env's layout (the flat one, or the set one of the same step)."""
-        if self.set_observer is None:
-            return self._observed
-        return self.set_observer.layout(self.view.at(self._state), self._observed)
+        return self.relayer(self.view.at(self._state), self._observed)
 
     def _per_agent_obs(self) -> dict:
         o = self._layout().obs[0]

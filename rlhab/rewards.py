@@ -5,7 +5,7 @@ who is in a no-fly zone; the region is a `rlhab.regions.Region`, a bare radius m
 a reward turns those terms into one number per episode and step. The environment, the
 trainer's batched env, rollouts and the metrics all go through here, so a change here is a
 change everywhere. Rewards are selected by name with ``reward.kind`` in the profile; a new
-reward is one new function registered in `REWARDS`.
+reward is one new function registered in `REWARDS` (the `rlhab.choices.Registry` the profile checks).
 
 The paper's reward (eqs. 5-8):
 
@@ -33,6 +33,7 @@ from typing import Callable
 
 import numpy as np
 
+from rlhab.choices import Registry
 from rlhab.regions import Region, as_region
 
 
@@ -160,11 +161,16 @@ def coverage_reward(team: TeamTerms, settings) -> np.ndarray:
     return settings.coverage_weight * team.coverage + settings.dispersion_weight * share
 
 
-# name -> reward(team terms, the profile's reward section) -> [...] one number per team
-REWARDS: dict[str, Callable[[TeamTerms, object], np.ndarray]] = {"paper": paper_reward, "coverage": coverage_reward}
+@dataclass(frozen=True)
+class RewardKind:
+    pay: Callable[[TeamTerms, object], np.ndarray]  # (team terms, the profile's reward section) -> [...] one number per team
+    circle_only: bool = False  # measured on the coverage circle: no polygon region, no no-fly zones
+
+
+REWARDS: Registry[RewardKind] = Registry("reward", {"paper": RewardKind(paper_reward), "coverage": RewardKind(coverage_reward, circle_only=True)})
 
 
 def reward_function(settings) -> Callable[[TeamTerms], np.ndarray]:
     """The reward `settings.kind` names (the profile validated it), bound to its settings."""
-    reward = REWARDS[settings.kind]
-    return lambda team: reward(team, settings)
+    pay = REWARDS.entry(settings.kind).pay
+    return lambda team: pay(team, settings)

@@ -46,7 +46,7 @@ def _trainer(profile, winds, **changes) -> Trainer:
 @pytest.mark.parametrize(
     "sets, words",
     [
-        ({"qmix.demonstrations": "planner"}, ["qmix.demonstrations", "'none', 'greedy' or 'lookahead'"]),
+        ({"qmix.demonstrations": "planner"}, ["qmix.demonstrations", "unknown demonstrations (allowed: none, greedy, lookahead)"]),
         ({"qmix.demo_loss": "margin"}, ["qmix.demo_loss", "needs qmix.demonstrations greedy or lookahead"]),
         ({"qmix.bc_pretrain_updates": 10}, ["qmix.bc_pretrain_updates", "needs qmix.demonstrations"]),
         ({"qmix.demonstrations": "greedy", "qmix.demonstration_episodes": 0}, ["qmix.demonstration_episodes", "greater than or equal to 1"]),

@@ -18,11 +18,11 @@ MAX_LINES = 450
 
 # lowest first; a module belongs to the entry with the longest prefix of its dotted name
 LAYERS: list[tuple[str, ...]] = [
-    ("rlhab.version", "rlhab.errors", "rlhab.geometry", "rlhab.regions"),
+    ("rlhab.version", "rlhab.errors", "rlhab.choices", "rlhab.geometry", "rlhab.regions"),
     ("rlhab.store", "rlhab.rewards", "rlhab.profile"),
     ("rlhab.winds",),
     ("rlhab.sim", "rlhab.views"),
-    ("rlhab.observe", "rlhab.observe_set", "rlhab.metrics", "rlhab.render"),
+    ("rlhab.observe", "rlhab.observe_set", "rlhab.layouts", "rlhab.metrics", "rlhab.render"),
     ("rlhab.controllers", "rlhab.rollout", "rlhab.env"),
     ("rlhab.marl.networks", "rlhab.marl.replay", "rlhab.marl.vec", "rlhab.marl.qmix", "rlhab.marl.policy", "rlhab.marl.generic", "rlhab.marl"),
     ("rlhab.integrations.torchrl", "rlhab.integrations"),

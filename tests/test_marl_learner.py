@@ -1,7 +1,6 @@
 """The learner's known traps: double-Q off-by-one, truncation, schedules, replay and config."""
 
 import copy
-from typing import get_args
 
 import numpy as np
 import pytest
@@ -90,7 +89,7 @@ def test_config_is_the_profile_section_plus_seed_and_device():
     assert {k: getattr(cfg, k) for k in dumped} == dumped and set(QMIXSection.model_fields) - set(dumped) == set(DEMO_KEYS)
     assert cfg.decision_interval_steps == section.decision_interval_steps == 1  # the one default (bundled profiles: 10)
     assert (cfg.seed, cfg.device) == (0, "cpu")
-    assert set(get_args(QMIXSection.model_fields["mixer"].annotation)) == set(MIXERS)
+    assert [QMIXSection(mixer=m).mixer for m in MIXERS] == list(MIXERS)  # the profile takes the mixer registry's names
 
 
 def test_config_round_trips_through_its_dict_with_the_types_it_was_given():
@@ -102,7 +101,7 @@ def test_config_round_trips_through_its_dict_with_the_types_it_was_given():
 
 @pytest.mark.parametrize(
     "change, message, param",
-    [({"mixer": "sum"}, "mixer 'sum': Input should be 'qmix', 'vdn' or 'none'", "mixer"),
+    [({"mixer": "sum"}, "mixer 'sum': unknown mixer (allowed: qmix, vdn, none)", "mixer"),
      ({"gamma": 1.5}, "gamma 1.5: Input should be less than or equal to 1", "gamma"),
      ({"updates_per_env_step": 0}, "updates_per_env_step 0: Input should be greater than 0", "updates_per_env_step"),
      ({"hidden_sizes": (8, 0)}, "hidden_sizes (8, 0): must be a list of positive layer widths", "hidden_sizes"),

@@ -140,8 +140,8 @@ def test_each_setting_trains_and_the_set_mixer_stays_blind_to_padding(winds6, ac
 @pytest.mark.parametrize(
     "key, value, allowed",
     [
-        ("qmix.hyper_activation", "tanh", "'relu', 'leaky_relu' or 'elu'"),
-        ("qmix.state_norm", "batchnorm", "'none', 'layernorm' or 'running'"),
+        ("qmix.hyper_activation", "tanh", "unknown hyper_activation (allowed: relu, leaky_relu, elu)"),
+        ("qmix.state_norm", "batchnorm", "unknown state_norm (allowed: none, layernorm, running)"),
     ],
 )
 def test_a_bad_setting_is_one_line_naming_the_key_and_what_is_allowed(embedded_home, tmp_path, key, value, allowed):

@@ -144,7 +144,7 @@ def _error(name="six_agents.yaml", overrides=None) -> str:
         ({"region.center_lat": 95}, ["region.center_lat", "95", "less than or equal to 89"]),
         ({"episode.steps": -5}, ["episode.steps", "-5"]),
         ({"seed": -1}, ["seed", "-1"]),
-        ({"qmix.mixer": "foo"}, ["qmix.mixer", "'foo'", "'qmix'", "'vdn'"]),
+        ({"qmix.mixer": "foo"}, ["qmix.mixer", "'foo'", "unknown mixer (allowed: qmix, vdn, none)"]),  # its registry's names
         ({"winds.forecast": ""}, ["winds.forecast", "''"]),
         ({"reward.coverage_weight": "ten"}, ["reward.coverage_weight", "'ten'"]),
         ({"dynamics.ascend_mps": [1.8, -1]}, ["dynamics.ascend_mps", "[1.8, -1]", "std >= 0"]),

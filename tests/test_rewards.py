@@ -10,7 +10,7 @@ import pytest
 
 from rlhab.errors import ProfileError
 from rlhab.profile import Reward, load_profile
-from rlhab.rewards import REWARDS, distances_km, mean_pairwise_inside_km, paper_reward, reward_function, team_terms
+from rlhab.rewards import REWARDS, RewardKind, distances_km, mean_pairwise_inside_km, paper_reward, reward_function, team_terms
 
 R_KM = 150.0
 
@@ -118,7 +118,7 @@ def test_a_registered_reward_is_what_the_env_the_trainer_and_rollouts_pay(monkey
     from rlhab.rollout import rollout
     from rlhab.sim import Simulator
 
-    monkeypatch.setitem(REWARDS, "count", _one_per_balloon_inside)
+    monkeypatch.setitem(REWARDS, "count", RewardKind(_one_per_balloon_inside))
     profile = load_profile("six_agents.yaml", {"agents": 3, "episode.steps": 4, "reward.kind": "count"})
     traj = rollout(profile, winds6, VoronoiController(profile), seed=0, episodes=[0, 1])
     np.testing.assert_array_equal(traj.reward[:, 1:], traj.inside[:, 1:].sum(-1))

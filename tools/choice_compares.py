@@ -1,7 +1,8 @@
 """Count the places that pick a choice by comparing its name as a string, outside a registry.
 
-A choice (agent network, layout, mixer, controller, reward, job, algorithm) should be looked up
-in one registry; every `x == "set"` or `job in ("train", "evaluate")` elsewhere is a second
+A choice (agent network, layout, mixer, hypernetwork activation, state norm, controller,
+demonstrations, demonstration loss, reward, job, algorithm) should be looked up in one registry
+(`rlhab.choices`, `rlhab.rewards.REWARDS`); every `x == "set"` or `job in ("train", "evaluate")` elsewhere is a second
 place that knows the names. This walks the AST of every module under rlhab/ and counts each
 comparison (==, !=, in, not in) that has a string constant from CHOICES on one side, directly or
 inside a tuple, list or set literal. A comparison whose other side ends in a name of
@@ -25,10 +26,14 @@ CHOICES: dict[str, set[str]] = {
     "agent network": {"mlp", "set"},
     "layout": {"flat", "set"},
     "mixer": {"qmix", "vdn", "none"},
+    "hypernetwork activation": {"relu", "leaky_relu", "elu"},
+    "state norm": {"none", "layernorm", "running"},
     "controller": {"greedy", "lookahead", "qmix", "baseline"},
+    "demonstrations": {"none", "greedy", "lookahead"},
+    "demonstration loss": {"none", "margin"},
     "reward": {"paper", "coverage"},
     "job": {"baseline", "train", "evaluate"},
-    "algorithm": {"qmix"},
+    "algorithm": {"qmix", "mappo", "ippo", "masac", "isac", "qmix-benchmarl", "vdn-benchmarl", "iql-benchmarl"},
 }
 NAMES = set().union(*CHOICES.values())
 NOT_CHOICES = {"mode", "objective"}

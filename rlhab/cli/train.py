@@ -7,6 +7,7 @@ from typing import Optional
 
 import typer
 
+from rlhab.choices import ALGORITHMS
 from rlhab.cli.common import ProfileOpt, SetOpt, console, err_console, fail, guarded, load_profile_cli
 
 
@@ -31,7 +32,7 @@ def register(app: typer.Typer) -> None:
         bm_sets = [s for s in set_ or [] if s.partition("=")[0].strip().startswith("benchmarl.")]
         from rlhab.cli.train_benchmarl import is_benchmarl_run, train_benchmarl_cli
 
-        if algorithm != "qmix" or bm_sets or (resume is not None and is_benchmarl_run(resume)):
+        if not ALGORITHMS.holds(algorithm, lambda a: a.native) or bm_sets or (resume is not None and is_benchmarl_run(resume)):
 
             return train_benchmarl_cli(algorithm, profile, set_ or [], bm_sets, steps, seed, out, resume, device, threads)
         from rlhab.marl.run import train_run  # imports torch: not for `rlhab --help`

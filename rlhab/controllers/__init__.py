@@ -3,7 +3,9 @@
 A controller is built once (by its factory in `CONTROLLERS`) and then, for each batch of
 episodes, `reset` and `act` once per step. It is handed a `rlhab.views.ForecastView` placed at
 the current step and the agents' observations, nothing else: it cannot read the truth wind or
-the episodes' pre-drawn noise. Adding a controller is its module plus one line in `CONTROLLERS`.
+the episodes' pre-drawn noise. Adding a controller is its module, its entry in
+`rlhab.choices.CONTROLLER_KINDS` (where the profile checks `baseline.controller` and
+`qmix.demonstrations`: the registry's names sit below the profile) and one line in `CONTROLLERS`.
 """
 
 from __future__ import annotations
@@ -14,8 +16,8 @@ import numpy as np
 
 from rlhab.controllers.greedy import VoronoiController
 from rlhab.controllers.lookahead import LookaheadController
-from rlhab.controllers.policy import QMIXController
-from rlhab.errors import RlhabError
+from rlhab.choices import CONTROLLER_KINDS
+from rlhab.controllers.learned import QMIXController
 from rlhab.observe import Observed
 from rlhab.views import ForecastView
 
@@ -33,19 +35,18 @@ class Controller(Protocol):
     def extras(self) -> dict[str, np.ndarray]: ...
 
 
-# name -> factory; each documents its arguments (greedy, lookahead: the profile; qmix: a policy and its fingerprint)
-CONTROLLERS: dict[str, Callable[..., Controller]] = {
+# name -> factory, registered into CONTROLLER_KINDS; each documents its arguments (greedy, lookahead: the
+# profile; qmix: a policy and its fingerprint)
+CONTROLLERS: dict[str, Callable[..., Controller]] = CONTROLLER_KINDS.provide("factory", {
     "greedy": VoronoiController,
     "lookahead": LookaheadController,
     "qmix": QMIXController,
-}
+})  # fmt: skip
 
 
 def make_controller(name: str, *args, **kwargs) -> Controller:
     """The controller registered as `name`, built with its factory's arguments."""
-    if name not in CONTROLLERS:
-        raise RlhabError(f"controller {name!r} is not known (allowed: {', '.join(CONTROLLERS)})")
-    return CONTROLLERS[name](*args, **kwargs)
+    return CONTROLLER_KINDS.builder(name, "factory")(*args, **kwargs)
 
 
-__all__ = ["CONTROLLERS", "Controller", "LookaheadController", "QMIXController", "VoronoiController", "make_controller"]
+__all__ = ["CONTROLLERS", "CONTROLLER_KINDS", "Controller", "LookaheadController", "QMIXController", "VoronoiController", "make_controller"]

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from rlhab.choices import recorded_name
 from rlhab.observe import Observed, ground_wind_kmps, signed_heading_rad, waypoints_km
 from rlhab.regions import build_region
 from rlhab.sim import ASCEND, DESCEND, MAINTAIN
@@ -41,9 +42,9 @@ def action_toward(target_km: np.ndarray, alt_km: np.ndarray, tolerance_km: float
 
 
 class VoronoiController:
-    """The greedy baseline (registered as ``greedy``); `name` is what run folders record."""
+    """The greedy baseline (registered as ``greedy``); `name` is what run folders record (`RECORDED_NAMES`)."""
 
-    name = "baseline"
+    name = recorded_name("greedy")
 
     def __init__(self, profile):
         cfg = profile.baseline

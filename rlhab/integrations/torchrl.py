@@ -34,8 +34,8 @@ except ImportError as err:  # one line naming the extra, not a traceback into to
     raise ImportError(f"rlhab.integrations.torchrl needs torchrl and tensordict: pip install 'rlhab[benchmarl]' ({err})") from None
 
 from rlhab.errors import RlhabError
-from rlhab.observe import Observer, obs_high, state_high
-from rlhab.observe_set import SetObserver, set_obs_high, set_state_high
+from rlhab.layouts import LAYOUTS
+from rlhab.observe import Observer
 from rlhab.profile import Profile, check_int, check_seed, load_profile
 from rlhab.rewards import reward_function
 from rlhab.sim import SimState, Simulator
@@ -70,15 +70,14 @@ class RlhabTorchEnv(EnvBase):
     def __init__(self, profile, num_envs: int, seed: int, overrides=None, device="cpu", layout="flat", winds=None, store=None,
                  reward_scale: float = 1.0, seed_offset: int = 0, decision_steps: int = 1, first_round: int = 0):  # fmt: skip
         E = check_int("num_envs", num_envs, 1, MAX_ENVS)
-        if layout not in ("flat", "set"):
-            raise ValueError(f"layout {layout!r} is not supported (allowed: flat, set)")
+        LAYOUTS.entry(layout)  # an unknown one: one line (a ValueError) naming the allowed ones, before the winds are read
         super().__init__(device=device, batch_size=torch.Size([E]))
         self.profile = load_profile(profile, overrides)
         self.winds = winds if winds is not None else load_winds(self.profile, store)
         self.sim = Simulator(self.profile, self.winds)
         self.view = ForecastView.of(self.sim)
         self.observer = Observer(self.view, self.profile)
-        self.set_observer = SetObserver(self.view, self.profile) if layout == "set" else None
+        self.relayer = LAYOUTS.builder(layout, "relayer")(self.view, self.profile)
         self.reward = reward_function(self.profile.reward)
         self.reward_scale, self.layout = float(reward_scale), layout
         self.decision_steps = check_int("decision_steps", decision_steps, 1, self.sim.steps)
@@ -96,7 +95,7 @@ class RlhabTorchEnv(EnvBase):
     # ---- specs ------------------------------------------------------------------------------
     def _make_specs(self) -> None:
         E, N, p = self.n_envs, self.n_agents, self.profile
-        obs_hi, state_hi = (obs_high(p), state_high(p)) if self.layout == "flat" else (set_obs_high(p, N), set_state_high(p, N))
+        obs_hi, state_hi = LAYOUTS.builder(self.layout, "bounds")(p, N)
         dev = self.device
         bound = lambda hi, shape: Bounded(0.0, torch.as_tensor(hi).expand(shape).clone(), shape=shape, dtype=torch.float32, device=dev)  # noqa: E731
         info = {k: Unbounded(shape=(E, N), dtype=torch.float64, device=dev) for k in FLOAT_INFOS}
@@ -155,7 +154,7 @@ class RlhabTorchEnv(EnvBase):
     # ---- helpers ----------------------------------------------------------------------------
     def _output(self, observed, reward: np.ndarray | None, truncated: np.ndarray) -> TensorDict:
         E, N, st, dev = self.n_envs, self.n_agents, self.state, self.device
-        laid = observed if self.set_observer is None else self.set_observer.layout(self.view.at(st), observed)
+        laid = self.relayer(self.view.at(st), observed)
         lat, lon = self.sim.latlon(st)
         t = np.broadcast_to(st.time_s[:, None], (E, N))
         floats = np.stack([st.x_km, st.y_km, lat, lon, st.alt_km, observed.team.distance_km, t])

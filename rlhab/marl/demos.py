@@ -31,6 +31,7 @@ import time
 import numpy as np
 import torch
 
+from rlhab.choices import DEMO_LOSSES
 from rlhab.controllers import make_controller
 from rlhab.errors import RlhabError
 from rlhab.marl.numerics import flush_denormals
@@ -59,7 +60,7 @@ def margin_weights(rows: dict[str, np.ndarray], n_agents: int) -> np.ndarray:
 
 def demo_diagnostics(trainer) -> dict:
     """A metrics row's mean margin loss since the last row (with `demo_loss: margin` only)."""
-    if trainer.cfg.demo_loss != "margin":
+    if not DEMO_LOSSES.entry(trainer.cfg.demo_loss).on:
         return {}
     margins, trainer.learner.demo_margins = trainer.learner.demo_margins, []
     return {MARGIN_COLUMN: float(np.mean(margins)) if margins else None}

@@ -13,14 +13,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from rlhab.controllers.policy import QMIXController
+from rlhab.choices import AGENT_NETS
+from rlhab.controllers.learned import QMIXController
 from rlhab.errors import RlhabError
+from rlhab.layouts import rollout_observation
 from rlhab.marl.actor import ActorPolicy, is_actor_file, load_actor
 from rlhab.marl.policy import QMIXPolicy, load_checkpoint
 from rlhab.marl.qmix import check_device, set_torch_threads
 from rlhab.marl.set_networks import set_own_size
 from rlhab.metrics import DEFAULT_GRID_KM, check_grid_km, episode_metrics, summarize_rows
-from rlhab.observe_set import SetObservation, own_size
+from rlhab.observe_set import own_size
 from rlhab.profile import MAX_BATCH, MAX_EPISODES, check_int, check_seed, load_profile
 from rlhab.rollout import rollout
 from rlhab.runs import CHECKPOINTS, check_out_dir, existing_checkpoint, check_claim, owned_folder, partial_dir, profile_digest, read_profile, write_run
@@ -83,7 +85,7 @@ def evaluate_run(
     run_dir = out_dir if out_dir is not None else store.new_run_dir("evaluate", Path(profile.name).stem)
     with owned_folder(run_dir, "evaluate", command, "out_dir"):
         t0 = time.perf_counter()
-        observe = SetObservation(profile) if sd["config"].get("agent_net", "mlp") == "set" else None
+        observe = rollout_observation(sd["config"].get("agent_net", "mlp"), profile)
         controller = QMIXController(policy, ck_sha256, int(sd["config"].get("decision_interval_steps", 1)), observe)
         if actor:
             controller.name = sd["algorithm"]  # the report's name of the team's controller
@@ -107,7 +109,7 @@ def evaluate_run(
 def check_policy_fits(policy: QMIXPolicy | ActorPolicy, sd: dict, trained, profile, train_dir: Path) -> None:
     """The checkpoint's network reads this profile's observations: a set policy any team size with
     the trained wind levels, an mlp policy only its own team size and observation."""
-    if sd["config"].get("agent_net", "mlp") == "set":
+    if AGENT_NETS.entry(sd["config"].get("agent_net", "mlp")).any_team_size:
         if set_own_size(policy.spec["obs_size"], policy.spec["n_agents"]) != own_size(profile.observation.levels, profile.observation.kind):
             raise RlhabError(f"train_dir {train_dir}: the checkpoint's network does not fit the profile's observation.levels and kind",
                              param="train_dir")  # fmt: skip

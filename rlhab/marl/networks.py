@@ -12,17 +12,16 @@
     NoMixer    the Q_i themselves (independent Q-learning, each agent its own TD target).
 
 Every mixer maps q [B, N] and state [B, S] to [B, K]: K = 1 for qmix and vdn, K = N for none,
-so one TD loss serves all three.
+so one TD loss serves all three. The names are `rlhab.choices`' registries (the profile checks
+them there); this module registers the flat layout's builders into them.
 """
 
 from __future__ import annotations
 
-from typing import Callable
-
 import torch
 from torch import nn
 
-from rlhab.errors import RlhabError
+from rlhab.choices import HYPER_ACTIVATIONS, MIXERS, STATE_NORMS
 
 
 def mlp(in_size: int, hidden_sizes: tuple[int, ...], out_size: int) -> nn.Sequential:
@@ -55,8 +54,7 @@ class AgentNet(nn.Module):
 
 
 # the hypernetworks' hidden activation (`qmix.hyper_activation`); relu is the paper's
-HYPER_ACTIVATIONS: dict[str, Callable[[], nn.Module]] = {"relu": nn.ReLU, "leaky_relu": nn.LeakyReLU, "elu": nn.ELU}
-STATE_NORMS = ("none", "layernorm", "running")  # what the state goes through before the hypernetworks (`qmix.state_norm`)
+HYPER_ACTIVATIONS.provide("module", {"relu": nn.ReLU, "leaky_relu": nn.LeakyReLU, "elu": nn.ELU})
 
 
 class RunningNorm(nn.Module):
@@ -94,18 +92,19 @@ class RunningNorm(nn.Module):
         return ((x - self.mean.to(x.dtype)) / std.to(x.dtype)).clamp(-self.clip, self.clip)
 
 
+# what the state goes through before the hypernetworks (`qmix.state_norm`), built for states of `size` values:
+# the identity (no parameters: a default mixer's state_dict is unchanged), a LayerNorm (each state centred
+# on its own mean), or a `RunningNorm` (each value on its mean over states)
+STATE_NORMS.provide("module", {"none": lambda size: nn.Identity(), "layernorm": nn.LayerNorm, "running": RunningNorm})
+
+
 def state_norm(kind: str, size: int) -> nn.Module:
-    """Identity (no parameters: a default mixer's state_dict is unchanged), a LayerNorm of `size`
-    values (each state centred on its own mean), or a `RunningNorm` (each value on its mean over states)."""
-    if kind not in STATE_NORMS:
-        raise RlhabError(f"state_norm {kind!r} is not known (allowed: {', '.join(STATE_NORMS)})", param="state_norm")
-    return {"none": nn.Identity, "layernorm": nn.LayerNorm, "running": RunningNorm}[kind](*(() if kind == "none" else (size,)))
+    """The `qmix.state_norm` named `kind`, for states of `size` values."""
+    return STATE_NORMS.builder(kind, "module")(size)
 
 
 def hyper_activation(name: str) -> nn.Module:
-    if name not in HYPER_ACTIVATIONS:
-        raise RlhabError(f"hyper_activation {name!r} is not known (allowed: {', '.join(HYPER_ACTIVATIONS)})", param="hyper_activation")
-    return HYPER_ACTIVATIONS[name]()
+    return HYPER_ACTIVATIONS.builder(name, "module")()
 
 
 class QMixer(nn.Module):
@@ -178,15 +177,14 @@ class NoMixer(VDNMixer):
         return q
 
 
-MIXERS: dict[str, Callable[..., nn.Module]] = {
+# the mixers of the flat layout's states (the set layout's: `rlhab.marl.set_networks`)
+MIXERS.provide("flat", {
     "qmix": lambda n_agents, state_size, embed_dim, **hyper: QMixer(n_agents, state_size, embed_dim, **hyper),
     "vdn": lambda n_agents, state_size, embed_dim, **hyper: VDNMixer(),
     "none": lambda n_agents, state_size, embed_dim, **hyper: NoMixer(),
-}
+})  # fmt: skip
 
 
 def build_mixer(name: str, n_agents: int, state_size: int, embed_dim: int, activation: str = "relu", norm: str = "none") -> nn.Module:
     """The mixer `name`; `activation` and `norm` shape its hypernetworks (qmix only: vdn and none have none)."""
-    if name not in MIXERS:
-        raise RlhabError(f"mixer {name!r} is not known (allowed: {', '.join(MIXERS)})")
-    return MIXERS[name](n_agents, state_size, embed_dim, activation=activation, norm=norm)
+    return MIXERS.builder(name, "flat")(n_agents, state_size, embed_dim, activation=activation, norm=norm)

@@ -38,6 +38,7 @@ import torch
 from pydantic import ValidationError
 from torch import nn
 
+from rlhab.choices import DEMO_LOSSES
 from rlhab.errors import RlhabError
 from rlhab.marl.decode_process import Decoding
 from rlhab.marl.demos import demo_diagnostics, demonstrate, large_margin_loss, margin_weights
@@ -250,7 +251,7 @@ class Trainer:
         # the helper process also computes the target networks' half of each batch's TD target
         self.ahead = AheadTargets(venv.decode, self.learner) if AheadTargets.eligible(self.learner) else None
         self.decoding = Decoding(venv.decode, self.overlap, helper=self.ahead)
-        self.replay = ReplayBuffer(cfg.buffer_size, venv.replay_fields, venv.n_agents, demo_column=cfg.demonstrations != "none")
+        self.replay = ReplayBuffer(cfg.buffer_size, venv.replay_fields, venv.n_agents, demo_column=cfg.demonstrates())
         self.demonstrated: dict | None = None  # what `rlhab.marl.demos.demonstrate` flew and pre-trained, once a run
         self.act_rng, self.sample_rng = _rng(cfg.seed, 1), _rng(cfg.seed, 2)
         self.env_steps = 0
@@ -302,7 +303,7 @@ class Trainer:
         """The update's Batch, and the target half of its TD target where the helper computed it."""
         t = lambda a: torch.as_tensor(np.ascontiguousarray(a), device=self.learner.device)  # noqa: E731
         (obs, state, next_obs, next_state), ahead = self.ahead.split(decoded, t) if self.ahead else (decoded[:4], None)
-        demo = t(margin_weights(rows, self.venv.n_agents)) if self.cfg.demo_loss == "margin" else None
+        demo = t(margin_weights(rows, self.venv.n_agents)) if DEMO_LOSSES.entry(self.cfg.demo_loss).on else None
         batch = self.learner.prepare(t(obs), t(state), t(rows["action"]), t(rows["reward"]), t(next_obs), t(next_state), t(rows["terminated"]), demo)
         return batch, ahead
 
@@ -376,7 +377,7 @@ class Callbacks:
     -> score (higher is better) every eval interval, `on_checkpoint(trainer, is_best)`."""
 
     on_log: Callable[["Trainer", dict], None] | None = None
-    on_eval: Callable[["Trainer"], dict] | None = None
+    on_eval: Callable[["Trainer"], float] | None = None
     on_checkpoint: Callable[["Trainer", bool], None] | None = None
     on_progress: Callable[["Trainer", dict], None] | None = None
 
@@ -394,7 +395,7 @@ def train(cfg: QMIXConfig, venv: VecEnv, callbacks: Callbacks | None = None, tra
     cb = callbacks or Callbacks()
     tr = trainer or Trainer(cfg, venv)
     tr.interrupted = False
-    if cfg.demonstrations != "none" and tr.demonstrated is None:
+    if cfg.demonstrates() and tr.demonstrated is None:
         demonstrate(tr)  # the controller's episodes into replay and the pre-training, before the first step
     with StopFlag() as stop:
         t0, wall0 = time.perf_counter(), tr.wall_s

@@ -19,7 +19,8 @@
                   padding (its TD target there is r: a constant, so it adds no gradient).
 
 `build_networks` is where a learner gets its agent network and mixer for `qmix.agent_net` (mlp:
-`rlhab.marl.networks`, unchanged).
+`rlhab.marl.networks`, unchanged). This module registers every agent network's builders into
+`rlhab.choices.AGENT_NETS` and the set layout's mixers into `rlhab.choices.MIXERS`.
 """
 
 from __future__ import annotations
@@ -27,11 +28,9 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from rlhab.errors import RlhabError
+from rlhab.choices import AGENT_NETS, HYPER_ACTIVATIONS, MIXERS
 from rlhab.marl.networks import AgentNet, RunningNorm, build_mixer, hyper_activation, mlp, state_norm
 from rlhab.observe_set import GLOBAL_SIZE, MATE_SIZE
-
-AGENT_NETS = ("mlp", "set")
 
 
 def _masked_pool(e: torch.Tensor, mask: torch.Tensor, signed: bool = False) -> torch.Tensor:
@@ -85,7 +84,7 @@ class SetQMixer(nn.Module):
     def __init__(self, own_size: int, embed_dim: int = 64, hypernet_dim: int = 64, activation: str = "relu", norm: str = "none"):
         super().__init__()
         E, H = embed_dim, hypernet_dim
-        self.block, self.signed = 1 + own_size, activation != "relu"
+        self.block, self.signed = 1 + own_size, HYPER_ACTIVATIONS.entry(activation).negative
         self.norm = state_norm(norm, own_size)  # each balloon's block
         self.phi = nn.Sequential(nn.Linear(own_size, H), hyper_activation(activation))
         self.team = nn.Sequential(nn.Linear(2 * H + GLOBAL_SIZE, H), hyper_activation(activation))
@@ -155,21 +154,32 @@ def set_own_size(obs_size: int, n_agents: int) -> int:
     return obs_size - MATE_SIZE * (n_agents - 1)
 
 
+# the mixers of the set layout's states, built for balloons of `own` values (`set_own_size`)
+MIXERS.provide("set", {
+    "qmix": lambda own, embed_dim, **hyper: SetQMixer(own, embed_dim, **hyper),
+    "vdn": lambda own, embed_dim, **hyper: SetVDNMixer(own),
+    "none": lambda own, embed_dim, **hyper: SetNoMixer(own),
+})  # fmt: skip
+# agent_net -> (obs_size, n_agents, n_actions, hidden_sizes) -> its agent network
+AGENT_NETS.provide("agent", {
+    "mlp": AgentNet,
+    "set": lambda obs_size, n_agents, n_actions, hidden_sizes: SetAgentNet(set_own_size(obs_size, n_agents), n_actions, hidden_sizes),
+})  # fmt: skip
+# agent_net -> (cfg, n_agents, obs_size, state_size) -> the mixer `cfg.mixer` names, for the states of its layout
+AGENT_NETS.provide("mixer", {
+    "mlp": lambda cfg, n_agents, obs_size, state_size: build_mixer(cfg.mixer, n_agents, state_size, cfg.mixer_embed_dim, cfg.hyper_activation,
+                                                                   cfg.state_norm),
+    "set": lambda cfg, n_agents, obs_size, state_size: MIXERS.builder(cfg.mixer, "set")(
+        set_own_size(obs_size, n_agents), cfg.mixer_embed_dim, activation=cfg.hyper_activation, norm=cfg.state_norm),
+})  # fmt: skip
+
+
 def build_agent(agent_net: str, obs_size: int, n_agents: int, n_actions: int, hidden_sizes: tuple[int, ...]) -> nn.Module:
     """The agent network `qmix.agent_net` names, for observations of `obs_size` and `n_agents` rows."""
-    if agent_net == "mlp":
-        return AgentNet(obs_size, n_agents, n_actions, hidden_sizes)
-    if agent_net == "set":
-        return SetAgentNet(set_own_size(obs_size, n_agents), n_actions, hidden_sizes)
-    raise RlhabError(f"agent_net {agent_net!r} is not known (allowed: {', '.join(AGENT_NETS)})", param="agent_net")
+    return AGENT_NETS.builder(agent_net, "agent")(obs_size, n_agents, n_actions, hidden_sizes)
 
 
 def build_networks(cfg, n_agents: int, obs_size: int, state_size: int, n_actions: int) -> tuple[nn.Module, nn.Module]:
     """(agent network, mixer) of a learner; for mlp exactly `AgentNet` then `build_mixer`, as before."""
     agent = build_agent(cfg.agent_net, obs_size, n_agents, n_actions, tuple(cfg.hidden_sizes))
-    if cfg.agent_net == "mlp":
-        return agent, build_mixer(cfg.mixer, n_agents, state_size, cfg.mixer_embed_dim, cfg.hyper_activation, cfg.state_norm)
-    own = set_own_size(obs_size, n_agents)
-    mixers = {"qmix": lambda: SetQMixer(own, cfg.mixer_embed_dim, activation=cfg.hyper_activation, norm=cfg.state_norm),
-              "vdn": lambda: SetVDNMixer(own), "none": lambda: SetNoMixer(own)}  # fmt: skip
-    return agent, mixers[cfg.mixer]()
+    return agent, AGENT_NETS.builder(cfg.agent_net, "mixer")(cfg, n_agents, obs_size, state_size)

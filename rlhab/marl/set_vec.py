@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from rlhab.errors import RlhabError
+from rlhab.layouts import LAYOUTS, layout_of
 from rlhab.marl.vec import CoverageVecEnv, EpisodeStats, VecStep, coverage_replay_fields
 from rlhab.observe_set import SetObserver, set_obs_size, set_state_size
 from rlhab.profile import load_profile
@@ -171,6 +172,11 @@ class SetCoverageVecEnv:
 def coverage_vec_env(sim: Simulator, n_envs: int, seed: int, decision_steps: int = 1, agent_net: str = "mlp",
                      sizes: tuple[int, int] | None = None):  # fmt: skip
     """The batched coverage task in the layout `agent_net` reads: flat for mlp (`CoverageVecEnv`), set for set."""
-    if agent_net == "mlp":
-        return CoverageVecEnv(sim, n_envs, seed, decision_steps)
-    return SetCoverageVecEnv(sim, n_envs, seed, decision_steps, sizes)
+    return LAYOUTS.builder(layout_of(agent_net), "vec_env")(sim, n_envs, seed, decision_steps, sizes)
+
+
+# layout -> (sim, n_envs, seed, decision_steps, team sizes) -> the batched training env (the flat one flies one team size)
+LAYOUTS.provide("vec_env", {
+    "flat": lambda sim, n_envs, seed, decision_steps, sizes: CoverageVecEnv(sim, n_envs, seed, decision_steps),
+    "set": SetCoverageVecEnv,
+})  # fmt: skip

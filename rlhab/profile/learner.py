@@ -2,12 +2,23 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Callable
 
-from pydantic import Field, ValidationInfo, field_validator, model_serializer
+from pydantic import AfterValidator, Field, ValidationInfo, field_validator, model_serializer
 
+from rlhab.choices import AGENT_NETS, DEMO_LOSSES, DEMONSTRATIONS, HYPER_ACTIVATIONS, MIXERS, STATE_NORMS, Registry
 from rlhab.profile.base import _Section
 from rlhab.profile.limits import MAX_LAYER_WIDTH, STEPS_MAX
+
+def named(registry: Registry, test: Callable | None = None) -> type:
+    """The type of a setting that names a choice: a name of `registry` (whose entry passes `test`),
+    refused otherwise as ``unknown mixer (allowed: qmix, vdn, none)``."""
+    return Annotated[str, AfterValidator(registry.checker(test))]
+
+
+def _on(switch) -> bool:
+    return switch.on
+
 
 DEMO_KEYS = ("demonstrations", "demonstration_episodes", "demo_loss", "bc_pretrain_updates", "demo_margin", "demo_loss_weight")
 
@@ -22,8 +33,8 @@ class QMIXSection(_Section):
     env; the bundled profiles hold actions 10 steps.
     """
 
-    mixer: Literal["qmix", "vdn", "none"] = "qmix"
-    agent_net: Literal["mlp", "set"] = Field("mlp", description="mlp: the paper's network, one team size; set: teammates as a set, any team size (rlhab.marl.set_networks)")
+    mixer: named(MIXERS) = "qmix"
+    agent_net: named(AGENT_NETS) = Field("mlp", description="mlp: the paper's network, one team size; set: teammates as a set, any team size (rlhab.marl.set_networks)")
     train_agents: tuple[int, int] | None = Field(None, description="[min, max] team size drawn per training episode (agent_net set only); None: the profile's agents")
     total_steps: int = Field(2_000_000, ge=1, le=STEPS_MAX, description="environment steps (one step of one episode)")
     lr: float = Field(5e-4, gt=0.0, le=1.0, description="paper: 1e-6")
@@ -40,8 +51,8 @@ class QMIXSection(_Section):
     tau: float = Field(0.0, ge=0.0, le=1.0, description="soft target update rate per update; 0 = hard copies")
     hidden_sizes: tuple[int, ...] = Field((128, 128), min_length=1, max_length=16, description="paper: [256, 256, 256, 256]")
     mixer_embed_dim: int = Field(64, ge=1, le=MAX_LAYER_WIDTH)
-    hyper_activation: Literal["relu", "leaky_relu", "elu"] = Field("relu", description="the qmix mixer's hypernetwork hidden activation: relu (the paper's), leaky_relu (slope 0.01) or elu")
-    state_norm: Literal["none", "layernorm", "running"] = Field("none", description="what the state (set: each balloon's block) goes through ahead of the qmix mixer's hypernetworks: none, layernorm (each state on its own mean and spread) or running (each value on its running mean and std over the training's states, clipped to +-5)")
+    hyper_activation: named(HYPER_ACTIVATIONS) = Field("relu", description="the qmix mixer's hypernetwork hidden activation: relu (the paper's), leaky_relu (slope 0.01) or elu")
+    state_norm: named(STATE_NORMS) = Field("none", description="what the state (set: each balloon's block) goes through ahead of the qmix mixer's hypernetworks: none, layernorm (each state on its own mean and spread) or running (each value on its running mean and std over the training's states, clipped to +-5)")
     num_envs: int = Field(64, ge=1, le=65_536, description="episodes simulated in parallel")
     updates_per_env_step: float = Field(0.025, gt=0.0, le=64.0, description="gradient updates per environment step (one step of one episode), whatever num_envs is")
     grad_clip: float = Field(10.0, gt=0.0)
@@ -52,9 +63,9 @@ class QMIXSection(_Section):
     checkpoint_interval_steps: int = Field(100_000, ge=1, le=STEPS_MAX)
     log_interval_steps: int = Field(10_000, ge=1, le=STEPS_MAX, description="environment steps between metrics.csv rows")
     # learning from a controller (docs/demonstrations.md); at their defaults they are not written, so profile.yaml stays as it was
-    demonstrations: Literal["none", "greedy", "lookahead"] = Field("none", description="the controller that flies episodes of the training seed into the replay before training: none, greedy or lookahead")
+    demonstrations: named(DEMONSTRATIONS) = Field("none", description="the controller that flies episodes of the training seed into the replay before training: none, greedy or lookahead")
     demonstration_episodes: int = Field(64, ge=1, le=65_536, description="episodes the demonstrating controller flies (all at once), kept in the replay for the whole run")
-    demo_loss: Literal["none", "margin"] = Field("none", description="none, or margin: DQfD's large-margin loss on demonstration rows, per agent on its utilities before mixing")
+    demo_loss: named(DEMO_LOSSES) = Field("none", description="none, or margin: DQfD's large-margin loss on demonstration rows, per agent on its utilities before mixing")
     bc_pretrain_updates: int = Field(0, ge=0, le=10_000_000, description="behaviour-cloning updates before the first environment step: the margin loss alone on batches of demonstration rows")
     demo_margin: float = Field(0.8, gt=0.0, le=1000.0, description="the margin l(a_E, a) of every action a other than the demonstrated one (scaled Q units)")
     demo_loss_weight: float = Field(1.0, ge=0.0, le=1000.0, description="weight of the margin loss beside the TD loss")
@@ -71,23 +82,24 @@ class QMIXSection(_Section):
     @field_validator("hyper_activation", "state_norm")
     @classmethod
     def _hypernetworks(cls, v: str, info: ValidationInfo) -> str:
-        if v != cls.model_fields[info.field_name].default and info.data.get("mixer") != "qmix":
-            raise ValueError(f"needs qmix.mixer qmix (mixer {info.data.get('mixer')} has no hypernetworks)")
+        mixer, hyper = info.data.get("mixer"), lambda m: m.hypernetworks
+        if v != cls.model_fields[info.field_name].default and not MIXERS.holds(mixer, hyper):
+            raise ValueError(f"needs qmix.mixer {MIXERS.either(hyper)} (mixer {mixer} has no hypernetworks)")
         return v
 
     @field_validator("demonstration_episodes", "demo_loss", "bc_pretrain_updates")
     @classmethod
     def _demonstrated(cls, v, info: ValidationInfo):
-        if v != cls.model_fields[info.field_name].default and info.data.get("demonstrations", "none") == "none":
-            raise ValueError("needs qmix.demonstrations greedy or lookahead (there are no demonstrations to learn from)")
+        if v != cls.model_fields[info.field_name].default and not DEMONSTRATIONS.holds(info.data.get("demonstrations"), _on):
+            raise ValueError(f"needs qmix.demonstrations {DEMONSTRATIONS.either(_on)} (there are no demonstrations to learn from)")
         return v
 
     @field_validator("demo_margin", "demo_loss_weight")
     @classmethod
     def _margin(cls, v, info: ValidationInfo):
-        used = info.data.get("demo_loss", "none") == "margin" or (info.field_name == "demo_margin" and info.data.get("bc_pretrain_updates"))
+        used = DEMO_LOSSES.holds(info.data.get("demo_loss"), _on) or (info.field_name == "demo_margin" and info.data.get("bc_pretrain_updates"))
         if v != cls.model_fields[info.field_name].default and not used:
-            raise ValueError("needs qmix.demo_loss margin" + (" or qmix.bc_pretrain_updates" if info.field_name == "demo_margin" else ""))
+            raise ValueError(f"needs qmix.demo_loss {DEMO_LOSSES.either(_on)}" + (" or qmix.bc_pretrain_updates" if info.field_name == "demo_margin" else ""))
         return v
 
     @model_serializer(mode="wrap")
@@ -102,13 +114,18 @@ class QMIXSection(_Section):
 
     def demonstration_rows(self, episode_steps: int) -> int:
         """Replay rows the demonstrations take: one per decision of every demonstration episode."""
-        return 0 if self.demonstrations == "none" else self.demonstration_episodes * (episode_steps // self.decision_interval_steps)
+        return self.demonstration_episodes * (episode_steps // self.decision_interval_steps) if self.demonstrates() else 0
+
+    def demonstrates(self) -> bool:
+        """Whether a controller flies demonstrations into the replay (`qmix.demonstrations` is on)."""
+        return DEMONSTRATIONS.entry(self.demonstrations).on
 
     @field_validator("train_agents")
     @classmethod
     def _team_range(cls, v: tuple[int, int] | None, info: ValidationInfo) -> tuple[int, int] | None:
         if v is not None and not (1 <= v[0] <= v[1] <= 64):
             raise ValueError("must be [min, max] team sizes with 1 <= min <= max <= 64")
-        if v is not None and info.data.get("agent_net") != "set":
-            raise ValueError("needs qmix.agent_net set (an mlp network flies one team size)")
+        net, sized = info.data.get("agent_net"), lambda a: a.any_team_size
+        if v is not None and not AGENT_NETS.holds(net, sized):
+            raise ValueError(f"needs qmix.agent_net {AGENT_NETS.either(sized)} (an {net} network flies one team size)")
         return v

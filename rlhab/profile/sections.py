@@ -9,9 +9,10 @@ import shapely
 import yaml
 from pydantic import BaseModel, Field, ValidationInfo, field_validator, model_serializer, model_validator
 
+from rlhab.choices import CONTROLLER_KINDS
 from rlhab.errors import shown
 from rlhab.profile.base import _Section
-from rlhab.profile.learner import QMIXSection
+from rlhab.profile.learner import QMIXSection, named
 from rlhab.profile.limits import MAX_PLAN_STEPS, Seed
 from rlhab.geometry.frame import KM_PER_DEG
 from rlhab.regions import build_region
@@ -199,7 +200,7 @@ class Observation(_Section):
 class Reward(_Section):
     """The team reward: which one (`rlhab.rewards.REWARDS`) and its weights."""
 
-    kind: str = Field("paper", description="name of the reward in rlhab.rewards: paper (eqs. 5-8) or coverage (in-region share + the share of the circle the footprints cover)")
+    kind: named(REWARDS) = Field("paper", description="name of the reward in rlhab.rewards: paper (eqs. 5-8) or coverage (in-region share + the share of the circle the footprints cover)")
     coverage_weight: float = Field(10.0, ge=0.0, description="weight of N_in / N")
     dispersion_weight: float = Field(3.0, ge=0.0, description="weight of the spreading term: R_disp (paper) or the covered share (coverage)")
     no_fly_weight: float = Field(0.0, ge=0.0, description="penalty per unit share of balloons inside a no-fly zone")
@@ -211,13 +212,6 @@ class Reward(_Section):
         if data.get("no_fly_weight") == 0.0:
             data.pop("no_fly_weight")
         return data
-
-    @field_validator("kind")
-    @classmethod
-    def _known(cls, v: str) -> str:
-        if v not in REWARDS:
-            raise ValueError(f"unknown reward (allowed: {', '.join(REWARDS)})")
-        return v
 
 
 class Dynamics(_Section):
@@ -269,7 +263,7 @@ class LookaheadSection(_Section):
 class BaselineSection(_Section):
     """Voronoi/Lloyd waypoints + greedy forecast-only altitude control."""
 
-    controller: Literal["greedy", "lookahead"] = Field("greedy", description="what flies the waypoints: greedy heading or the lookahead planner")
+    controller: named(CONTROLLER_KINDS, lambda c: c.from_profile) = Field("greedy", description="what flies the waypoints: greedy heading or the lookahead planner")
     lookahead: LookaheadSection = LookaheadSection()
     lloyd_iterations: int = Field(20, ge=0, le=1000)
     reassign_interval_steps: int = Field(10, ge=1, le=1_000_000, description="steps between waypoint re-assignments")
@@ -311,8 +305,8 @@ class Profile(_Section):
                 f"({self.episode.steps // q.decision_interval_steps} decisions an episode) must leave room in qmix.buffer_size "
                 f"({q.buffer_size:,}): at most {(q.buffer_size - 1) // max(self.episode.steps // q.decision_interval_steps, 1):,} episodes"
             )
-        interval = {"greedy": ("baseline.reassign_interval_steps", self.baseline.reassign_interval_steps),
-                    "lookahead": ("baseline.lookahead.replan_interval_steps", self.baseline.lookahead.replan_interval_steps)}.get(q.demonstrations)  # fmt: skip
+        key = CONTROLLER_KINDS[q.demonstrations].replan_key if q.demonstrates() else None
+        interval = (key, self.value(key)) if key else None
         if interval and interval[1] % q.decision_interval_steps:
             raise ValueError(
                 f"qmix.demonstrations {q.demonstrations} is not allowed with {interval[0]} = {interval[1]}: the controller is asked at "
@@ -323,10 +317,18 @@ class Profile(_Section):
     @model_validator(mode="after")
     def _region(self) -> "Profile":
         self.region.check()
-        if self.reward.kind == "coverage" and (self.region.shape != "circle" or self.region.no_fly):
-            # its footprint share is measured on the circle (rlhab.rewards.footprint_share)
-            raise ValueError("reward.kind coverage measures the footprints' share of a circle: use region.shape circle without no_fly zones, or reward.kind paper")
+        if REWARDS[self.reward.kind].circle_only and (self.region.shape != "circle" or self.region.no_fly):
+            # e.g. coverage: its footprint share is measured on the circle (rlhab.rewards.footprint_share)
+            others = REWARDS.either(lambda r: not r.circle_only)
+            raise ValueError(f"reward.kind {self.reward.kind} measures the footprints' share of a circle: use region.shape circle without no_fly zones, or reward.kind {others}")
         return self
+
+    def value(self, key: str) -> Any:
+        """The setting a dotted key names (``baseline.lookahead.replan_interval_steps``)."""
+        node: Any = self
+        for part in key.split("."):
+            node = getattr(node, part)
+        return node
 
     # ---- derived sizes (methods, never stored) --------------------------------------------
     def obs_size(self) -> int:

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from rlhab.choices import CONTROLLER_KINDS, recorded_name
+
 
 @dataclass(frozen=True)
 class MetricInfo:
@@ -38,8 +40,8 @@ METRICS: dict[str, MetricInfo] = {
 
 CONTROLLER_NAMES = {"baseline": "Baseline", "lookahead": "Lookahead", "qmix": "QMIX", "vdn": "VDN", "none": "IQL"}
 CONTROLLER_COLORS = {"baseline": "#1f77b4", "lookahead": "#ff7f0e", "qmix": "#d62728", "vdn": "#2ca02c", "none": "#9467bd"}
-# the controllers `--compare` may take as the reference -> the `baseline.controller` that flies them
-REFERENCES = {"baseline": "greedy", "lookahead": "lookahead"}
+# the controllers `--compare` may take as the reference (as run folders record them) -> the `baseline.controller` that flies them
+REFERENCES = {recorded_name(name): name for name in CONTROLLER_KINDS.names(lambda c: c.from_profile)}
 _FALLBACK_COLORS = ("#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
 TEAM_MARKERS = ("o", "^", "s", "D", "v", "P", "X", "*", "h", "<", ">")
 
