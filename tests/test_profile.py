@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import hashlib
 import math
+from importlib import resources
 
 import pytest
+import yaml
 
 from rlhab.errors import ProfileError
 from rlhab.profile import Profile, bundled_profiles, load_profile, parse_override
+from rlhab.runs.owner import profile_digest
 
 PAPER_TEAMS = {"four_agents.yaml": 4, "six_agents.yaml": 6, "eleven_agents.yaml": 11}
 
@@ -41,6 +45,39 @@ def test_bundled_profile_has_the_papers_setup(name):
     assert q.mixer == "qmix" and q.mixer_embed_dim == 64
     assert (q.batch_size, q.buffer_size) == (128, 1_000_000)
     assert (q.epsilon_start, q.epsilon_end) == (1.0, 0.05)
+
+
+# the resolved bundled profiles as 0.2.0 shipped them (every key written out): the overlays must
+# resolve to exactly these, so the pins and the run folders made with them still pair by digest
+RESOLVED_0_2_0 = {  # name: (profile_digest, sha256 of repr(model_dump()))
+    "eleven_agents.yaml": ("555e1db03db4e908537d0a473c3aedcfe5858a65e20b4a1c2c031b7c48220b39", "d0c52b777b4d6b50c04fbb239887d3f13384f013379370e96ce8474a219ea485"),
+    "four_agents.yaml": ("2d28b2e10f0f757d6289ee27487693c1782747c611447a27aac5f5acb924cfda", "88270338549257b10cc4b3f90acfebc61a000620e347e85445034f5ec14773dd"),
+    "new_mexico.yaml": ("e28d5e15c4d6dd5c2aaabdf40dee724b8fef8b06d42e17f099e71f77e382c91e", "efb70d9b2fa361d3620e30af216e20bbc7e05cef366d5a9aa8995d215a5b99a4"),
+    "six_agents.yaml": ("9106d39876b4a9bd10d41e7a28b9d9e93dfe1c4577f6eaf5494570555f40beba", "58d4c6bdfc90019b788110f5dd4cf8267d49817d0b55a5b97db02f1775c7290a"),
+    "six_agents_learned.yaml": ("32dc8c8ecf5c32421ff3dc7c838834a815957d9bdc3946c1a49f73e324b3b976", "4c6ee51c593f4923ed51b7319742b48a790ceb57252aef20f225b62d27966642"),
+}  # fmt: skip
+
+
+def test_every_bundled_profile_is_pinned():
+    assert sorted(RESOLVED_0_2_0) == bundled_profiles()
+
+
+@pytest.mark.parametrize("name", sorted(RESOLVED_0_2_0))
+def test_bundled_overlay_resolves_to_the_profile_0_2_0_wrote_out(name):
+    p = load_profile(name)
+    assert (profile_digest(p), hashlib.sha256(repr(p.model_dump()).encode()).hexdigest()) == RESOLVED_0_2_0[name]
+
+
+@pytest.mark.parametrize("name", sorted(RESOLVED_0_2_0))
+def test_bundled_profile_is_an_overlay(name):
+    """Every key a bundled file writes differs from its default, but for agents and seed."""
+    data = yaml.safe_load((resources.files("rlhab") / "profiles" / name).read_text(encoding="utf-8"))
+    defaults = Profile().model_dump(mode="json")
+    resolved = load_profile(name).model_dump(mode="json")
+    restated = [f"{section}.{key}" for section, keys in data.items() if isinstance(keys, dict)
+                for key in keys if key in defaults[section] and resolved[section][key] == defaults[section][key]]  # fmt: skip
+    assert not restated, restated
+    assert {"agents", "seed"} <= set(data)
 
 
 def test_derived_sizes_match_the_papers_formulas():
