@@ -18,7 +18,7 @@ same operations on the same inputs on one thread: bit-identical to computing it 
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 import torch
@@ -64,10 +64,44 @@ def _valued_at_online_argmax(agent, next_obs: torch.Tensor, q_target_all: torch.
     return q_target_all.gather(-1, a_star).squeeze(-1)
 
 
+class Decoded(NamedTuple):
+    """What `decode(rows)` returns: the batch's observations and states at t and at t + 1."""
+
+    obs: np.ndarray
+    state: np.ndarray
+    next_obs: np.ndarray
+    next_state: np.ndarray
+
+
+class TargetHalf(NamedTuple):
+    """The target half of a TD target computed ahead: the copy of the target networks it was made
+    with (`AheadTargets.live_version`), Q' [B, N, A] for every action and the mixer's `hyper(s')`."""
+
+    version: int
+    q_all: np.ndarray
+    hyper: tuple[np.ndarray, ...]
+
+
+def flatten(decoded: Decoded, half: TargetHalf) -> tuple[np.ndarray, ...]:
+    """One flat tuple of arrays, as the helper process hands results over (shared memory)."""
+    return (*decoded, np.array([half.version], dtype=np.int64), half.q_all, *half.hyper)
+
+
+def unflatten(flat: tuple[np.ndarray, ...]) -> tuple[Decoded, TargetHalf | None]:
+    """`flatten` undone; a bare decoding (computed in line, no target half) gives None."""
+    n = len(Decoded._fields)
+    decoded = Decoded(*flat[:n])
+    if len(flat) <= n:
+        return decoded, None
+    version, q_all, *hyper = flat[n:]
+    return decoded, TargetHalf(int(version[0]), q_all, tuple(hyper))
+
+
 class AheadTargets:
     """The helper's work: `decode(rows)` and the target half of the batch's TD target.
 
-    Returns the decoded arrays, then [version], Q' [B, N, A] and the `hyper(s')` terms.
+    Returns `flatten(Decoded, TargetHalf)`: the decoded arrays, then [version], Q' [B, N, A] and
+    the `hyper(s')` terms.
     `load` (in the helper) takes a new copy of the target networks. `refresh` (in the trainer)
     gives one when the learner has made a copy the helper lacks.
     """
@@ -86,13 +120,13 @@ class AheadTargets:
         return self.learner.updates // self.learner.cfg.target_update_interval
 
     def __call__(self, rows: dict[str, np.ndarray]) -> tuple[np.ndarray, ...]:
-        decoded = self.decode(rows)
+        decoded = Decoded(*self.decode(rows))
         version = self.live_version() if self.version is None else self.version
         tgt_agent, tgt_mixer = self.learner.target_agent, self.learner.target_mixer
         with torch.no_grad():
-            q_all = tgt_agent.net(tgt_agent.inputs(torch.as_tensor(decoded[2])))
-            hyper = tgt_mixer.hyper(torch.as_tensor(decoded[3]))
-        return (*decoded, np.array([version], dtype=np.int64), q_all.numpy(), *(h.numpy() for h in hyper))
+            q_all = tgt_agent.net(tgt_agent.inputs(torch.as_tensor(decoded.next_obs)))
+            hyper = tgt_mixer.hyper(torch.as_tensor(decoded.next_state))
+        return flatten(decoded, TargetHalf(version, q_all.numpy(), tuple(h.numpy() for h in hyper)))
 
     def forked(self) -> None:
         """The helper was just forked: it holds the learner's current copy."""
@@ -113,8 +147,9 @@ class AheadTargets:
         self.learner.target_mixer.load_state_dict({k: torch.from_numpy(v) for k, v in mixer_sd.items()})
         self.version = version
 
-    def split(self, decoded: tuple[np.ndarray, ...], to_tensor):
-        """(the four decoded arrays, (Q', hyper) as tensors or None where the result is stale or absent)."""
-        if len(decoded) <= 4 or int(decoded[4][0]) != self.live_version():
-            return decoded[:4], None
-        return decoded[:4], (to_tensor(decoded[5]), tuple(to_tensor(h) for h in decoded[6:]))
+    def split(self, flat: tuple[np.ndarray, ...], to_tensor) -> tuple[Decoded, tuple | None]:
+        """(the decoded arrays, (Q', hyper) as tensors or None where the result is stale or absent)."""
+        decoded, half = unflatten(flat)
+        if half is None or half.version != self.live_version():
+            return decoded, None
+        return decoded, (to_tensor(half.q_all), tuple(to_tensor(h) for h in half.hyper))
