@@ -6,7 +6,7 @@ from PIL import Image
 
 from rlhab.baseline import VoronoiController
 from rlhab.errors import RlhabError
-from rlhab.report.animate import animate_episode, frame_steps
+from rlhab.report.animate import animate_episode, draw_frames, episode_frames, frame_steps
 from rlhab.runs import load_run
 from rlhab.store import Store
 from report_helpers import untrained_qmix, make_run, tiny_profile
@@ -69,3 +69,19 @@ def test_bad_requests_are_one_line_errors(runs, tmp_path):
     with pytest.raises(RlhabError, match="must end in .gif"):
         animate_episode(ds, run.profile, tmp_path / "x.png")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_frames_are_computed_first_and_drawn_as_animate_episode_draws_them(runs, tmp_path):
+    run = runs["baseline"]
+    ds = run.trajectories()
+    fr = episode_frames(ds, run.profile, episode=5, max_frames=11)
+    T = run.profile.episode.steps
+    assert (fr.steps[0], fr.steps[-1], len(fr.steps), len(fr.titles), len(fr.area_pct), len(fr.cells)) == (0, T, 11, 11, 11, 11)
+    row = next(r for r in run.rows if int(r["episode"]) == 5)
+    assert fr.area_pct[0] == 0.0 and np.all(np.diff(fr.area_pct) >= 0)  # the start counts no step, as in the metrics
+    assert fr.area_pct[-1] == pytest.approx(float(row["area_covered_pct"]))  # the whole episode's area, as episodes.csv has it
+    assert fr.titles[-1].endswith(f"(step {T}/{T})  {int(ds.sel(episode=5)['inside'][-1].sum())}/3 inside")
+    drawn = draw_frames(fr, tmp_path / "drawn.gif", fps=5)
+    whole = animate_episode(ds, run.profile, tmp_path / "whole.gif", episode=5, max_frames=11, fps=5)
+    assert drawn.read_bytes() == whole.read_bytes()
+    assert episode_frames(ds.drop_vars(["waypoint_x_km", "waypoint_y_km"]), run.profile, episode=5).waypoints is None

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 from rlhab.baseline import VoronoiController
 from rlhab.cli.main import app
 from rlhab.metrics import METRIC_COLUMNS
-from rlhab.report.compare import SCATTERS, compare_report
+from rlhab.report.compare import SCATTERS, compare_report, report_content, write_report
 from rlhab.store import Store
 from report_helpers import untrained_qmix, chromium_path, load_in_chromium, make_run, make_train_run, read_csv, read_json, tiny_profile
 
@@ -48,6 +48,20 @@ def test_every_figure_is_written_as_png_and_svg(built):
     assert [t["runs"] for t in manifest["teams"]] == [
         {"baseline": str(built[1][("baseline", n)]), "qmix": str(built[1][("qmix", n)])} for n in (3, 4)
     ]
+
+
+def test_the_report_is_computed_whole_before_a_file_is_written(built, tmp_path):
+    store, _, out, result = built
+    content = report_content(store, None, "baseline", 4, 2000, 0, 5.0, lambda stage: None)
+    assert list(tmp_path.iterdir()) == []  # computing writes nothing
+    assert (content.summary, content.paired, content.skipped) == (result.summary, result.paired, result.skipped)
+    assert [f.name for f in content.figures] == FIGURES and content.manifest["created"] is None
+    files, html_path = write_report(content, tmp_path)
+    assert [f.name for f in files] == [f.name for f in result.files] and html_path == tmp_path / "report.html"
+    for name in ("summary.csv", "paired.csv", "episodes.csv", "learning_curves.png"):
+        assert (tmp_path / name).read_bytes() == (out / name).read_bytes(), name
+    written, before = read_json(tmp_path / "report.json"), read_json(out / "report.json")
+    assert written["created"] and {**written, "created": None} == {**before, "created": None}
 
 
 def test_summary_numbers_are_those_of_the_runs(built):

@@ -7,8 +7,9 @@ import pytest
 
 from rlhab.baseline import VoronoiController
 from rlhab.errors import RlhabError, StoreError
-from rlhab.report.select import select_runs
-from rlhab.runs import resolve_run_dir
+from rlhab.profile import Profile
+from rlhab.report.select import DEFAULT_BASELINE_CONTROLLER, baseline_command, gather_runs, select_runs
+from rlhab.runs import load_run, resolve_run_dir
 from rlhab.store import Store
 from report_helpers import untrained_qmix, make_run, make_train_run, tiny_profile
 
@@ -153,3 +154,16 @@ def test_run_names_resolve_inside_the_store_only(pool, tmp_path):
     (base / "run.json").write_text("{")
     with pytest.raises(StoreError, match=f"^run_specs {base / 'run.json'}: corrupt or not written by rlhab"):
         select_runs(store, ["baseline/my-run"])
+
+
+def test_runs_given_are_gathered_into_evaluations_and_trainings(pool):
+    gathered = gather_runs(pool[0], specs(pool, "base", "qmix", "train"))
+    assert [r.dir for r in gathered.compared] == [pool[1]["base"], pool[1]["qmix"]]
+    assert [t.dir for t in gathered.trains] == [pool[1]["train"]] and gathered.issues == []
+
+
+def test_the_baseline_command_names_a_controller_only_when_it_is_not_the_profiles_default(pool):
+    run = load_run(pool[1]["qmix"])
+    assert DEFAULT_BASELINE_CONTROLLER == Profile().baseline.controller
+    assert "--controller" not in baseline_command(run)
+    assert baseline_command(run, "lookahead").strip("`").endswith("--controller lookahead")

@@ -32,7 +32,7 @@ from rlhab.report.labels import METRICS, controller_name
 from rlhab.report.pooled import (
     POOLED_PAIRED_COLUMNS, POOLED_SUMMARY_COLUMNS, curve_band, pooled_paired_rows, pooled_summary_rows, pooled_tables, pools,
 )
-from rlhab.report.select import Selection, Team, select_runs
+from rlhab.report.select import BASELINE_KIND, Selection, Team, select_runs
 from rlhab.report.tables import (
     PAIRED_COLUMNS, SUMMARY_COLUMNS, DisplayTable, display_tables, episode_rows, metric_values, paired_rows, summary_rows,
 )
@@ -136,7 +136,7 @@ def reference_levels(selection: Selection) -> list[F.Level]:
     levels = []
     for teams in [p.teams for p in pools(selection)] if selection.pooled else [[t] for t in selection.teams]:
         for c in dict.fromkeys(c for t in teams for c in t.controllers):
-            rows = [r for t in teams if c in t.runs and t.runs[c].kind == "baseline" for r in t.rows[c]]
+            rows = [r for t in teams if c in t.runs and t.runs[c].kind == BASELINE_KIND for r in t.rows[c]]
             if rows:
                 values = {m: float(np.nanmean(metric_values(rows, m))) for m, _, _ in F.LEARNING_PANELS}
                 levels.append(F.Level(f"{teams[0].label}, {controller_name(c)} level", c, values))
@@ -169,6 +169,27 @@ def _banded_learning_curves(selection: Selection, skipped: list[str]) -> F.Rende
     )
 
 
+def _learning_curves(selection: Selection, skipped: list[str]) -> F.RenderedFigure | None:
+    """The learning-curve figure (runs of several seeds: banded), or None without a training run."""
+    if selection.pooled:
+        return _banded_learning_curves(selection, skipped)
+    curves = []
+    for team in selection.teams:
+        for c, train in team.train_runs.items():
+            try:
+                curves.append(F.Curve(f"{team.label}, {controller_name(c)}", train.metrics()))
+            except RlhabError as err:
+                skipped.append(f"learning curve of {team.label}: {err}")
+    if not curves:
+        return None
+    return F.render(
+        F.learning_curves(curves, reference_levels(selection)), "learning_curves", "Learning curves",
+        "Training episode reward, mean group TWR and separation ratio (the reward's form, d / (R/√N) capped at 1) "
+        "against environment steps: thin line raw log rows, thick line their moving average; dashed markers: the "
+        f"greedy policy on held-out evaluation episodes. {LEVELS_CAPTION}",
+    )
+
+
 def build_figures(selection: Selection, shown_episodes: int, grid_km: float, progress: Callable[[str], None]) -> tuple[list[F.RenderedFigure], list[str]]:
     """Every figure the runs allow, and a line for each one that could not be drawn."""
     figs: list[F.RenderedFigure] = []
@@ -178,23 +199,9 @@ def build_figures(selection: Selection, shown_episodes: int, grid_km: float, pro
     shown = [pool.teams[0] for pool in pools(selection)] if selection.pooled else teams  # a seed's episodes per team
 
     progress("learning curves")
-    banded = _banded_learning_curves(selection, skipped) if selection.pooled else None
-    curves = []
-    for team in [] if selection.pooled else teams:
-        for c, train in team.train_runs.items():
-            try:
-                curves.append(F.Curve(f"{team.label}, {controller_name(c)}", train.metrics()))
-            except RlhabError as err:
-                skipped.append(f"learning curve of {team.label}: {err}")
-    if banded is not None:
-        figs.append(banded)
-    elif curves:
-        figs.append(F.render(
-            F.learning_curves(curves, reference_levels(selection)), "learning_curves", "Learning curves",
-            "Training episode reward, mean group TWR and separation ratio (the reward's form, d / (R/√N) capped at 1) "
-            "against environment steps: thin line raw log rows, thick line their moving average; dashed markers: the "
-            f"greedy policy on held-out evaluation episodes. {LEVELS_CAPTION}",
-        ))
+    curves = _learning_curves(selection, skipped)
+    if curves is not None:
+        figs.append(curves)
     else:
         skipped.append("learning curves: no training run found for any compared evaluation (`rlhab train` writes one)")
 
@@ -225,7 +232,7 @@ def build_figures(selection: Selection, shown_episodes: int, grid_km: float, pro
         f"for {', '.join(str(n) for n in VORONOI_TEAM_SIZES)} agents.",
     ))
 
-    with_ref = [t for t in shown if ref in t.runs and t.runs[ref].kind == "baseline"]
+    with_ref = [t for t in shown if ref in t.runs and t.runs[ref].kind == BASELINE_KIND]
     if with_ref:
         team = min(with_ref, key=lambda t: abs(t.agents - 6))  # the paper shows 6 agents
         progress(f"partitions over time, {team.label}")
@@ -236,6 +243,23 @@ def build_figures(selection: Selection, shown_episodes: int, grid_km: float, pro
     else:
         skipped.append("partitions over time: no baseline run")
     return figs, skipped
+
+
+@dataclass(frozen=True)
+class ReportContent:
+    """Everything a comparison report holds, computed before any file is written (`write_report`)."""
+
+    selection: Selection
+    summary: list[dict]
+    paired: list[dict]
+    tables: list[DisplayTable]
+    seed_tables: list[DisplayTable]
+    figures: list[F.RenderedFigure]
+    skipped: list[str]  # figures that could not be drawn, and why
+    csvs: dict[str, str]  # file name -> its text
+    method: list[str]  # how the numbers were made (the page's method list)
+    manifest: dict  # report.json, but for its "created" stamp (set when written)
+    title: str
 
 
 def compare_report(
@@ -260,6 +284,20 @@ def compare_report(
                "reference": reference, "shown_episodes": shown_episodes, "resamples": resamples, "seed": seed, "grid_km": grid_km}  # fmt: skip
     check_claim(out_dir, "report", command, "out_dir")  # refused before any work; claimed when written
     progress = progress or (lambda stage: None)
+    content = report_content(store, run_specs, reference, shown_episodes, resamples, seed, grid_km, progress, sweep)
+    progress("writing")
+    out = out_dir if out_dir is not None else default_report_dir(store, reference)
+    with owned_folder(out, "report", command, "out_dir"):
+        files, html_path = write_report(content, out)
+    c = content
+    return ReportResult(out, html_path, files, c.selection, c.tables, c.summary, c.paired, c.skipped, c.seed_tables)
+
+
+def report_content(
+    store: Store, run_specs: list[str] | None, reference: str, shown_episodes: int, resamples: int, seed: int, grid_km: float,
+    progress: Callable[[str], None], sweep: Path | None = None,
+) -> ReportContent:
+    """Select and pair the runs, then compute every table, figure and text of the report (nothing written)."""
     progress("reading runs")
     trial_specs, unfinished = sweep_run_specs(sweep) if sweep is not None else ([], [])
     selection = select_runs(store, [*(run_specs or []), *trial_specs] or None, reference)
@@ -277,69 +315,81 @@ def compare_report(
         paired = paired_rows(selection.teams, reference, resamples=resamples, seed=seed)
         tables = display_tables(selection.teams, summary, paired, reference)
     figs, skipped = build_figures(selection, shown_episodes, grid_km, progress)
+    csvs = {
+        "summary.csv": csv_text(summary, POOLED_SUMMARY_COLUMNS if selection.pooled else SUMMARY_COLUMNS),
+        "paired.csv": csv_text(paired, POOLED_PAIRED_COLUMNS if selection.pooled else PAIRED_COLUMNS),
+        "episodes.csv": csv_text(episode_rows(selection.teams), ["team", "agents", "profile", "controller", "run", "episode", "seed", "start_time"]),
+    }
+    others = sorted({c for t in selection.teams for c in t.controllers if c != reference})
+    title = "rlhab: " + " and ".join([controller_name(reference), *[controller_name(c) for c in others]]) + " compared"
+    return ReportContent(
+        selection, summary, paired, tables, seed_tables, figs, skipped, csvs, _method(selection, others, resamples, seed, grid_km),
+        _manifest(selection, figs, skipped, resamples, seed, grid_km, sweep), title,
+    )
 
-    progress("writing")
-    out = out_dir if out_dir is not None else default_report_dir(store, reference)
-    with owned_folder(out, "report", command, "out_dir"):
-        files: list[Path] = []
-        for f in figs:
-            atomic_write_bytes(out / f"{f.name}.png", f.png)
-            atomic_write_text(out / f"{f.name}.svg", f.svg)
-            files += [out / f"{f.name}.png", out / f"{f.name}.svg"]
-        csvs = {
-            "summary.csv": csv_text(summary, POOLED_SUMMARY_COLUMNS if selection.pooled else SUMMARY_COLUMNS),
-            "paired.csv": csv_text(paired, POOLED_PAIRED_COLUMNS if selection.pooled else PAIRED_COLUMNS),
-            "episodes.csv": csv_text(episode_rows(selection.teams), ["team", "agents", "profile", "controller", "run", "episode", "seed", "start_time"]),
-        }
-        for name, text in csvs.items():
-            atomic_write_text(out / name, text)
-            files.append(out / name)
-        others = sorted({c for t in selection.teams for c in t.controllers if c != reference})
-        vs = " and ".join(controller_name(c) for c in others) or "(no other controller)"
-        method = [
-            f"Episodes are paired by (seed, episode): {controller_name(reference)} and {vs} flew identical start positions, "
-            "start times and vertical-rate draws; only episodes every run of a team holds are compared.",
-            f"Differences are {vs} − {controller_name(reference)} episode by episode; the interval is a percentile bootstrap "
-            f"of the mean difference ({resamples:,} resamples, seed {seed}).",
-            "TWR: fraction of steps inside the circle, averaged over balloons. Normalised separation: mean pairwise "
-            "distance of the balloons inside over D = 2R, so team sizes compare. Areas on a "
-            f"{grid_km:g} km grid. TWR and coverage over time are shown in percent; the CSV files keep fractions.",
-        ]
-        if selection.pooled:
-            method += pooled_method(resamples, seed)
-        manifest = {
-            "rlhab_version": __version__,
-            "created": utc_now(),
-            "reference": reference,
-            "bootstrap": {"resamples": resamples, "seed": seed, "level": 0.95},
-            "grid_km": grid_km,
-            "teams": [
-                {"team": t.label, "profile": t.profile_name, "agents": t.agents, "episodes": len(t.keys),
-                 "runs": {c: str(r.dir) for c, r in t.runs.items()}, "train_runs": {c: str(r.dir) for c, r in t.train_runs.items()},
-                 "notes": t.notes}  # fmt: skip
-                for t in selection.teams
-            ],
-            "issues": selection.issues,
-            "missing": selection.missing,
-            "skipped_figures": skipped,
-            "figures": [f.name for f in figs],
-        }
-        if selection.pooled:
-            for entry, team in zip(manifest["teams"], selection.teams):
-                entry["seed"] = team.seed
-            manifest["pooled"] = {"interval": "two-stage bootstrap: seeds, then episodes within each seed", "learning_curve_band": "min-max over seeds"}
-        if sweep is not None:
-            manifest["sweep"] = str(Path(sweep).expanduser().resolve())
-        atomic_write_json(out / "report.json", manifest)
-        files.append(out / "report.json")
-        html = report_html(
-            "rlhab: " + " and ".join([controller_name(reference), *[controller_name(c) for c in others]]) + " compared",
-            selection, tables, figs, method, utc_now(), __version__, list(csvs), skipped, seed_tables,
-        )
-        html_path = out / "report.html"
-        atomic_write_text(html_path, html)
-        files.append(html_path)
-    return ReportResult(out, html_path, files, selection, tables, summary, paired, skipped, seed_tables)
+
+def write_report(content: ReportContent, out: Path) -> tuple[list[Path], Path]:
+    """Write a computed report into the folder `out`, report.html last: (every file written, the page)."""
+    files: list[Path] = []
+    for f in content.figures:
+        atomic_write_bytes(out / f"{f.name}.png", f.png)
+        atomic_write_text(out / f"{f.name}.svg", f.svg)
+        files += [out / f"{f.name}.png", out / f"{f.name}.svg"]
+    for name, text in content.csvs.items():
+        atomic_write_text(out / name, text)
+        files.append(out / name)
+    atomic_write_json(out / "report.json", {**content.manifest, "created": utc_now()})
+    files.append(out / "report.json")
+    c = content
+    html = report_html(c.title, c.selection, c.tables, c.figures, c.method, utc_now(), __version__, list(c.csvs), c.skipped, c.seed_tables)
+    html_path = out / "report.html"
+    atomic_write_text(html_path, html)
+    files.append(html_path)
+    return files, html_path
+
+
+def _method(selection: Selection, others: list[str], resamples: int, seed: int, grid_km: float) -> list[str]:
+    """How the report's numbers were made, one paragraph each (the page's method list)."""
+    reference = selection.reference
+    vs = " and ".join(controller_name(c) for c in others) or "(no other controller)"
+    method = [
+        f"Episodes are paired by (seed, episode): {controller_name(reference)} and {vs} flew identical start positions, "
+        "start times and vertical-rate draws; only episodes every run of a team holds are compared.",
+        f"Differences are {vs} − {controller_name(reference)} episode by episode; the interval is a percentile bootstrap "
+        f"of the mean difference ({resamples:,} resamples, seed {seed}).",
+        "TWR: fraction of steps inside the circle, averaged over balloons. Normalised separation: mean pairwise "
+        "distance of the balloons inside over D = 2R, so team sizes compare. Areas on a "
+        f"{grid_km:g} km grid. TWR and coverage over time are shown in percent; the CSV files keep fractions.",
+    ]
+    return method + pooled_method(resamples, seed) if selection.pooled else method
+
+
+def _manifest(selection: Selection, figs: list[F.RenderedFigure], skipped: list[str], resamples: int, seed: int, grid_km: float, sweep: Path | None) -> dict:
+    """report.json: what was compared (its "created" stamp is set when it is written)."""
+    manifest = {
+        "rlhab_version": __version__,
+        "created": None,
+        "reference": selection.reference,
+        "bootstrap": {"resamples": resamples, "seed": seed, "level": 0.95},
+        "grid_km": grid_km,
+        "teams": [
+            {"team": t.label, "profile": t.profile_name, "agents": t.agents, "episodes": len(t.keys),
+             "runs": {c: str(r.dir) for c, r in t.runs.items()}, "train_runs": {c: str(r.dir) for c, r in t.train_runs.items()},
+             "notes": t.notes}  # fmt: skip
+            for t in selection.teams
+        ],
+        "issues": selection.issues,
+        "missing": selection.missing,
+        "skipped_figures": skipped,
+        "figures": [f.name for f in figs],
+    }
+    if selection.pooled:
+        for entry, team in zip(manifest["teams"], selection.teams):
+            entry["seed"] = team.seed
+        manifest["pooled"] = {"interval": "two-stage bootstrap: seeds, then episodes within each seed", "learning_curve_band": "min-max over seeds"}
+    if sweep is not None:
+        manifest["sweep"] = str(Path(sweep).expanduser().resolve())
+    return manifest
 
 
 def _spec_key(spec: str) -> str:

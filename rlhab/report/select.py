@@ -24,15 +24,20 @@ from typing import Any
 import yaml
 
 from rlhab.errors import RlhabError, StoreError
-from rlhab.profile import Profile, load_profile
+from rlhab.profile import BaselineSection, Profile, load_profile
 from rlhab.report.labels import REFERENCES
 from rlhab.runs import (
-    Run, TrainRun, describe_signature, find_runs, find_train_runs, load_any, load_train_run, resolve_run_dir, run_signatures,
+    EPISODE_KINDS, TRAIN_KIND, Run, TrainRun, describe_signature, find_runs, find_train_runs, load_any, load_train_run,
+    resolve_run_dir, run_signatures,
 )
 from rlhab.store import Store
 
 ENV_SECTIONS = ("agents", "region", "episode", "winds", "dynamics", "reward")  # what shapes an episode
-COMPARED_KINDS = ("baseline", "evaluate")
+COMPARED_KINDS = EPISODE_KINDS  # the runs a report compares: those that hold episodes
+BASELINE_KIND, EVALUATE_KIND = EPISODE_KINDS  # a controller's flight (`rlhab baseline`), a policy's evaluation
+LEARNED_KINDS = (TRAIN_KIND, EVALUATE_KIND)  # runs whose numbers come from a trained network
+# what `rlhab baseline` flies when no --controller is given (a profile's default baseline.controller)
+DEFAULT_BASELINE_CONTROLLER = BaselineSection.model_fields["controller"].default
 
 
 @dataclass(frozen=True)
@@ -175,12 +180,12 @@ def _set_args(profile: Profile) -> list[str]:
     return out
 
 
-def baseline_command(run: Run, controller: str = "greedy") -> str:
+def baseline_command(run: Run, controller: str = DEFAULT_BASELINE_CONTROLLER) -> str:
     """The `rlhab baseline` call (in backquotes) that flies the same episodes as `run` with `controller`."""
     n = len(run.rows) or int(run.meta.get("episodes", 100))
     episodes = sorted(int(r["episode"]) for r in run.rows)
     args = ["rlhab", "baseline", "--profile", run.profile.name, *_set_args(run.profile), "--episodes", str(n), "--seed", str(run.meta.get("seed", 0))]
-    if controller != "greedy":
+    if controller != DEFAULT_BASELINE_CONTROLLER:
         args += ["--controller", controller]
     cmd = f"`{_shell(args)}`"
     if episodes and episodes != list(range(n)):
@@ -232,26 +237,34 @@ def _latest_train(trains: list[TrainRun], run: Run, controller: str | None = Non
     return same[-1] if same else None
 
 
+@dataclass(frozen=True)
+class Gathered:
+    """The runs a report looks at, before they are grouped into teams."""
+
+    compared: list[Run]  # evaluation runs (kinds COMPARED_KINDS), oldest first
+    trains: list[TrainRun]
+    issues: list[str]  # runs that are not compared, and why
+
+
 def select_runs(store: Store, run_specs: list[str] | None = None, reference: str = "baseline") -> Selection:
     """Gather runs (the given ones, or the newest of each profile and controller) into teams."""
+    gathered = gather_runs(store, run_specs)
+    issues, missing, teams = list(gathered.issues), [], []
+    pooled, groups = _groups(gathered.compared)
+    for group in groups:
+        team, group_issues, group_missing = _pair_group(group, reference, gathered.trains)
+        teams.append(team)
+        issues += group_issues
+        missing += group_missing
+    return Selection(teams=teams, issues=issues, missing=missing, reference=reference, pooled=pooled)
+
+
+def gather_runs(store: Store, run_specs: list[str] | None = None) -> Gathered:
+    """The runs given (each loaded; two of one kind, controller, profile and seed refused), or the
+    newest evaluation of each controller and profile in the store; RlhabError when none is left."""
     issues: list[str] = []
     if run_specs:
-        runs, trains = [], []
-        for spec in run_specs:
-            try:
-                run = load_any(resolve_run_dir(store, spec))
-            except StoreError as err:
-                raise StoreError(f"run_specs {err}", param="run_specs") from None
-            (trains if isinstance(run, TrainRun) else runs).append(run)
-        seen: dict[tuple, Run] = {}
-        for run in runs:
-            k = (run.kind, run.controller, *_team_key(run), run.meta.get("seed"))
-            if k in seen:
-                raise RlhabError(
-                    f"run_specs: {seen[k].dir} and {run.dir} are both {run.kind} runs of {run.controller} for "
-                    f"{k[2]} ({k[3]} agents) with seed {k[4]}: give one per controller, profile and seed", param="run_specs",
-                )
-            seen[k] = run
+        runs, trains = _load_specs(store, run_specs)
     else:
         runs = find_runs(store)
         trains = find_train_runs(store)
@@ -268,48 +281,88 @@ def select_runs(store: Store, run_specs: list[str] | None = None, reference: str
             f"no baseline or evaluation runs in {where}: run `rlhab baseline --profile six_agents.yaml` "
             "and `rlhab evaluate --run DIR` first"
         )
+    return Gathered(compared, trains, issues)
 
+
+def _load_specs(store: Store, run_specs: list[str]) -> tuple[list[Run], list[TrainRun]]:
+    runs, trains = [], []
+    for spec in run_specs:
+        try:
+            run = load_any(resolve_run_dir(store, spec))
+        except StoreError as err:
+            raise StoreError(f"run_specs {err}", param="run_specs") from None
+        (trains if isinstance(run, TrainRun) else runs).append(run)
+    seen: dict[tuple, Run] = {}
+    for run in runs:
+        k = (run.kind, run.controller, *_team_key(run), run.meta.get("seed"))
+        if k in seen:
+            raise RlhabError(
+                f"run_specs: {seen[k].dir} and {run.dir} are both {run.kind} runs of {run.controller} for "
+                f"{k[2]} ({k[3]} agents) with seed {k[4]}: give one per controller, profile and seed", param="run_specs",
+            )
+        seen[k] = run
+    return runs, trains
+
+
+@dataclass(frozen=True)
+class _Group:
+    """The runs of one would-be team: a profile, a team size, a seed (pooled selections) and a run per controller."""
+
+    name: str
+    agents: int
+    seed: int | None
+    by_controller: dict[str, Run]
+
+
+def _groups(compared: list[Run]) -> tuple[bool, list[_Group]]:
+    """(pooled, groups): by profile and team size (fewest agents first); one group per seed where
+    some controller and profile came with several seeds (then every group is one seed's)."""
     by_team: dict[tuple[str, int], list[Run]] = {}
     for r in compared:
         by_team.setdefault(_team_key(r), []).append(r)
     pooled = any(len(rs) > len({r.controller for r in rs}) for rs in by_team.values())
-    groups = []  # (profile, agents, seed or None, controller -> run): a team each
+    groups = []
     for (name, agents), team_runs in sorted(by_team.items(), key=lambda kv: (kv[0][1], kv[0][0])):
         if not pooled:
-            groups.append((name, agents, None, {r.controller: r for r in team_runs}))
+            groups.append(_Group(name, agents, None, {r.controller: r for r in team_runs}))
             continue
         for s in sorted({int(r.meta.get("seed", 0)) for r in team_runs}):
-            groups.append((name, agents, s, {r.controller: r for r in team_runs if int(r.meta.get("seed", 0)) == s}))
-    teams: list[Team] = []
+            groups.append(_Group(name, agents, s, {r.controller: r for r in team_runs if int(r.meta.get("seed", 0)) == s}))
+    return pooled, groups
+
+
+def _pair_group(group: _Group, reference: str, trains: list[TrainRun]) -> tuple[Team, list[str], list[str]]:
+    """(the team, runs left out and why, controllers missing and the command that makes them):
+    every run that pairs with the reference's (without one: with the first run)."""
+    name, agents, by_ctrl = group.name, group.agents, group.by_controller
+    issues: list[str] = []
     missing: list[str] = []
-    for name, agents, seed, by_ctrl in groups:
-        ref = by_ctrl.get(reference)
-        others = {c: r for c, r in by_ctrl.items() if c != reference}
-        if ref is None:
-            for c, r in others.items():
-                missing.append(f"no {reference} run for {name} ({agents} agents) to compare {c} with: run {baseline_command(r, REFERENCES.get(reference, 'greedy'))}")
-        if not others and ref is not None:
-            missing.append(f"no QMIX evaluation for {name} ({agents} agents): run {evaluate_command(ref, _latest_train(trains, ref, seed=seed))}")
-        members: dict[str, Run] = {}
-        if ref is not None:
-            members[reference] = ref
-            for c, r in others.items():
-                why = pairing_problems(ref, r)
+    ref = by_ctrl.get(reference)
+    others = {c: r for c, r in by_ctrl.items() if c != reference}
+    if ref is None:
+        for c, r in others.items():
+            missing.append(f"no {reference} run for {name} ({agents} agents) to compare {c} with: run {baseline_command(r, REFERENCES.get(reference, DEFAULT_BASELINE_CONTROLLER))}")
+    if not others and ref is not None:
+        missing.append(f"no QMIX evaluation for {name} ({agents} agents): run {evaluate_command(ref, _latest_train(trains, ref, seed=group.seed))}")
+    members: dict[str, Run] = {}
+    if ref is not None:
+        members[reference] = ref
+        for c, r in others.items():
+            why = pairing_problems(ref, r)
+            if why:
+                issues.append(f"{c} run {r.dir} does not pair with {reference} run {ref.dir} ({name}): {'; '.join(why)}; not compared")
+            else:
+                members[c] = r
+    else:
+        members = dict(others)
+        if len(members) > 1:  # without the reference, controllers are only shown if they pair with each other
+            first = next(iter(members.values()))
+            for c, r in list(members.items())[1:]:
+                why = pairing_problems(first, r)
                 if why:
-                    issues.append(f"{c} run {r.dir} does not pair with {reference} run {ref.dir} ({name}): {'; '.join(why)}; not compared")
-                else:
-                    members[c] = r
-        else:
-            members = dict(others)
-            if len(members) > 1:  # without the reference, controllers are only shown if they pair with each other
-                first = next(iter(members.values()))
-                for c, r in list(members.items())[1:]:
-                    why = pairing_problems(first, r)
-                    if why:
-                        issues.append(f"{c} run {r.dir} does not pair with {first.controller} run {first.dir} ({name}): {'; '.join(why)}; not compared")
-                        del members[c]
-        teams.append(_make_team(name, agents, members, trains, seed))
-    return Selection(teams=teams, issues=issues, missing=missing, reference=reference, pooled=pooled)
+                    issues.append(f"{c} run {r.dir} does not pair with {first.controller} run {first.dir} ({name}): {'; '.join(why)}; not compared")
+                    del members[c]
+    return _make_team(name, agents, members, trains, group.seed), issues, missing
 
 
 MACHINES_NOTE = "learned runs from different machines"
@@ -318,7 +371,7 @@ MACHINES_NOTE = "learned runs from different machines"
 def machines_note(runs: list[Run | TrainRun]) -> str | None:
     """One line when the learned runs among `runs` (trainings and their evaluations) ran on more
     than one machine, whose float numbers then differ (`rlhab.runs.machine`); else None."""
-    sigs = list(dict.fromkeys(s for r in runs if r.kind in ("train", "evaluate") for s in run_signatures(r.meta)))
+    sigs = list(dict.fromkeys(s for r in runs if r.kind in LEARNED_KINDS for s in run_signatures(r.meta)))
     if len(sigs) < 2:
         return None
     return (f"{MACHINES_NOTE} ({'; '.join(describe_signature(s) for s in sigs)}): a training repeats bit for bit only on "
@@ -342,7 +395,7 @@ def _make_team(name: str, agents: int, members: dict[str, Run], trains: list[Tra
             notes.append(f"{c}: {dropped} of {len(run.rows)} episodes have no counterpart in every other run and are left out")
     train_runs = {}
     for c, run in members.items():
-        if run.kind == "evaluate":
+        if run.kind == EVALUATE_KIND:
             t = _train_run_for(run, trains)
             if t is not None:
                 train_runs[c] = t
