@@ -6,6 +6,7 @@ polygons, starts outside no-fly zones, the frame's documented error, and bad out
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 
@@ -307,3 +308,46 @@ def test_controllers_see_the_region_and_the_env_renders_it(nm, winds6):
     assert len(next(iter(obs.values()))) == nm.obs_size()
     env.step({a: 1 for a in env.agents})
     assert env.render().ndim == 3
+
+
+@pytest.mark.parametrize("source", ["geojson", "polygon"])
+def test_one_baseline_run_reads_its_geojson_once_and_builds_its_region_once(source, tmp_path, embedded_store_root, monkeypatch):
+    """From load to run folder: a GeoJSON file is read once (at load, into the profile's record),
+    the region built once and shared by the checks, the winds' bounds, the simulator, the
+    controller and the metrics; nothing parses the outline or the zones again while it runs."""
+    import rlhab.regions as regions
+    import rlhab.regions.parse as parse
+    from rlhab.baseline import run_baseline
+    from rlhab.store import Store
+
+    for cached in (regions.build_region, parse.outline_lonlat, parse.section_no_fly, parse.recorded_geometry, parse._read_record):
+        cached.cache_clear()
+    counts = collections.Counter()
+
+    class Counted(PolygonRegion):
+        def __init__(self, *args, **kwargs):
+            counts["built"] += 1
+            super().__init__(*args, **kwargs)
+
+    def counted(name, fn):
+        def call(*args, **kwargs):
+            counts[name] += 1
+            return fn(*args, **kwargs)
+        return call
+
+    monkeypatch.setattr(regions, "PolygonRegion", Counted)
+    monkeypatch.setattr(parse, "geojson_record", counted("read", parse.geojson_record))
+    monkeypatch.setattr(parse, "polygon_from_latlon", counted("parsed", parse.polygon_from_latlon))
+    outline = [[-109.05, 37.0], [-103.0, 37.0], [-103.06, 32.0], [-109.05, 31.33], [-109.05, 37.0]]
+    (tmp_path / "nm.geojson").write_text(json.dumps({"type": "Polygon", "coordinates": [outline]}))
+    sets = {"agents": 3, "episode.steps": 20}
+    if source == "geojson":
+        sets.update({"region.polygon": None, "region.geojson": str(tmp_path / "nm.geojson")})
+    profile = load_profile("new_mexico.yaml", sets)
+    assert counts["built"] == 1 and counts["read"] == (source == "geojson")  # the profile's checks build it
+    loaded = counts.copy()
+    result = run_baseline(profile, 2, out_dir=tmp_path / "run", store=Store(embedded_store_root))
+    assert len(result.rows) == 2 and (tmp_path / "run" / "episodes.csv").is_file()
+    assert counts == loaded  # the run built, read and parsed nothing again
+    if source == "geojson":
+        assert parse.recorded_geometry.cache_info().misses == 1  # the file's outline, parsed for its centre once

@@ -239,8 +239,11 @@ def _record(section, key: str) -> dict | None:
     return rec.model_dump() if hasattr(rec, "model_dump") else rec
 
 
+@lru_cache(maxsize=16)
 def outline_lonlat(section):
-    """The coverage polygon of a profile's region section (shape: polygon) in (lon, lat) degrees."""
+    """The coverage polygon of a profile's region section (shape: polygon) in (lon, lat) degrees;
+    parsed once per (frozen, hashable) section: the profile's checks, its wind bounds and
+    `rlhab.regions.build_region` share it."""
     lon0 = float(section.center_lon)
     if section.polygon is not None:
         return polygon_from_latlon(section.polygon, lon0)
@@ -248,8 +251,10 @@ def outline_lonlat(section):
     return recorded_geometry(rec["geometry"], lon0) if rec else read_geojson(section.geojson, lon0)
 
 
+@lru_cache(maxsize=16)
 def section_no_fly(section):
-    """The no-fly zones of a region section in (lon, lat) degrees (None without zones)."""
+    """The no-fly zones of a region section in (lon, lat) degrees (None without zones); parsed
+    once per section, as `outline_lonlat`."""
     return no_fly_lonlat(section.no_fly, float(section.center_lon), _record(section, "no_fly"))
 
 
