@@ -27,7 +27,7 @@ from rlhab.marl.vec import CoverageVecEnv, coverage_replay_fields
 from rlhab.metrics import episode_metrics
 from rlhab.observe import Observer
 from rlhab.observe_set import SetObservation, set_obs_size
-from rlhab.profile import DEFAULT_PROFILE, load_profile
+from rlhab.profile import DEFAULT_BATCH, DEFAULT_PROFILE, load_profile
 from rlhab.report.animate import animate_episode
 from rlhab.report.compare import compare_report
 from rlhab.rewards import reward_function
@@ -176,7 +176,7 @@ def _bare_updates_per_s(cfg: QMIXConfig, venv, min_seconds: float) -> float:
     return n / el
 
 
-def bench_baseline(min_seconds: float = 1.0, repeats: int = 1, batch: int = 128) -> dict:
+def bench_baseline(min_seconds: float = 1.0, repeats: int = 1, batch: int = DEFAULT_BATCH) -> dict:
     """Voronoi/Lloyd baseline on six_agents.yaml: full 2,880-step episodes per minute, flown
     (rollout: Lloyd every re-assignment + greedy control + sim + observations) and scored (metrics);
     flown by the lookahead planner (`baseline.controller: lookahead`, its default settings); and

@@ -29,6 +29,7 @@ import math
 import numpy as np
 
 from rlhab.errors import RlhabError, shown
+from rlhab.profile.limits import DEFAULT_GRID_KM
 from rlhab.regions import Region, as_region, build_region
 from rlhab.rewards import team_terms
 
@@ -42,7 +43,6 @@ METRIC_COLUMNS = [
     "episode_reward",
 ]
 NO_FLY_COLUMNS = ["no_fly_fraction"]  # only in the rows of a profile with no-fly zones
-DEFAULT_GRID_KM = 5.0
 _STEP_CHUNK = 256  # steps counted at once for coverage over time (bounds memory)
 
 

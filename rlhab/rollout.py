@@ -31,6 +31,7 @@ import numpy as np
 from rlhab.controllers import Controller
 from rlhab.errors import StoreError
 from rlhab.observe import Observer
+from rlhab.profile.limits import DEFAULT_BATCH
 from rlhab.rewards import reward_function
 from rlhab.sim import Simulator
 from rlhab.store import atomic_path, atomic_write_json
@@ -247,7 +248,7 @@ def rollout(
     controller: Controller,
     seed: int,
     episodes: Sequence[int],
-    batch_size: int = 128,
+    batch_size: int = DEFAULT_BATCH,
     progress: Callable[[int], None] | None = None,
     checkpoint_dir: Path | None = None,
 ) -> Trajectories:

@@ -253,3 +253,37 @@ def test_empty_file_gives_the_defaults(tmp_path):
     path = tmp_path / "empty.yaml"
     path.write_text("")
     assert load_profile(path) == load_profile(Profile(name=str(path)))
+
+
+# ---- the commands' defaults are named once, in rlhab.profile ------------------------------------
+DEFAULTED = {"episodes": "DEFAULT_EPISODES", "batch_size": "DEFAULT_BATCH", "batch": "DEFAULT_BATCH", "grid_km": "DEFAULT_GRID_KM"}
+
+
+def test_every_episodes_batch_and_grid_default_is_the_named_one():
+    """No function or CLI option of rlhab restates 100 episodes, a batch of 128 or the 5 km grid:
+    each takes rlhab.profile's constant, so a change of default is one line."""
+    import ast
+    from pathlib import Path
+
+    import rlhab
+    from rlhab import profile
+
+    assert (profile.DEFAULT_EPISODES, profile.DEFAULT_BATCH, profile.DEFAULT_GRID_KM) == (100, 128, 5.0)
+    literal, named = [], 0
+    for path in sorted(Path(rlhab.__file__).parent.rglob("*.py")):
+        for fn in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            args = [*fn.args.args, *fn.args.kwonlyargs]
+            defaults = [None] * (len(fn.args.args) - len(fn.args.defaults)) + [*fn.args.defaults, *fn.args.kw_defaults]
+            for arg, default in zip(args, defaults):
+                if arg.arg not in DEFAULTED or default is None:
+                    continue
+                if isinstance(default, ast.Call) and default.args:  # typer.Option(DEFAULT, "--flag", ...)
+                    default = default.args[0]
+                if isinstance(default, ast.Constant) and isinstance(default.value, (int, float)) and not isinstance(default.value, bool):
+                    literal.append(f"{path.name}:{fn.lineno} {fn.name}({arg.arg}={default.value})")
+                elif isinstance(default, ast.Name) and default.id == DEFAULTED[arg.arg]:
+                    named += 1
+    assert not literal, literal
+    assert named >= 15  # the library's and the CLI's baseline, evaluate, report, sweep, rollout, animation ...

@@ -9,7 +9,7 @@ from typing import Callable
 
 from rlhab.controllers import make_controller
 from rlhab.metrics import DEFAULT_GRID_KM, check_grid_km, episode_metrics, summarize_rows
-from rlhab.profile import MAX_BATCH, MAX_EPISODES, check_int, check_seed
+from rlhab.profile import DEFAULT_BATCH, MAX_BATCH, MAX_EPISODES, check_int, check_seed
 from rlhab.rollout import rollout
 from rlhab.runs import check_out_dir, check_claim, owned_folder, partial_dir, profile_digest, write_run
 from rlhab.store import Store
@@ -29,7 +29,7 @@ def run_baseline(
     episodes: int,
     seed: int | None = None,
     out_dir: Path | None = None,
-    batch_size: int = 128,
+    batch_size: int = DEFAULT_BATCH,
     grid_km: float = DEFAULT_GRID_KM,
     progress: Callable[[int], None] | None = None,
     started: Callable[[Path, int], None] | None = None,

@@ -8,6 +8,7 @@ from typing import Optional
 import typer
 
 from rlhab.baseline import run_baseline
+from rlhab.profile import DEFAULT_BATCH, DEFAULT_EPISODES, DEFAULT_GRID_KM
 from rlhab.cli.common import (
     ProfileOpt,
     SetOpt,
@@ -28,11 +29,11 @@ def register(app: typer.Typer) -> None:
     def baseline(
         profile: str = ProfileOpt,
         set_: Optional[list[str]] = SetOpt,
-        episodes: int = typer.Option(100, "--episodes", "-n", help="episodes 0..n-1 of the seed"),
+        episodes: int = typer.Option(DEFAULT_EPISODES, "--episodes", "-n", help="episodes 0..n-1 of the seed"),
         seed: Optional[int] = typer.Option(None, "--seed", help="episode seed (default: the profile's seed)"),
         out: Optional[Path] = typer.Option(None, "--out", help="run folder (default: a new one under the store's runs/baseline/); an interrupted run into it resumes"),
-        batch_size: int = typer.Option(128, "--batch-size", help="episodes simulated at once (results do not depend on it)"),
-        grid_km: float = typer.Option(5.0, "--grid-km", help="cell size of the coverage metrics' grid"),
+        batch_size: int = typer.Option(DEFAULT_BATCH, "--batch-size", help="episodes simulated at once (results do not depend on it)"),
+        grid_km: float = typer.Option(DEFAULT_GRID_KM, "--grid-km", help="cell size of the coverage metrics' grid"),
         animate: Optional[Path] = typer.Option(None, "--animate", help="also write episode 0 as an animated GIF (e.g. out.gif)"),
         controller: Optional[str] = typer.Option(None, "--controller", help="greedy or lookahead (shortcut for --set baseline.controller=...)"),
     ) -> None:

@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from rlhab.cli.common import check_gif, console, err_console, guarded, print_summary, progress_columns, write_animation
-from rlhab.profile import load_profile, parse_override
+from rlhab.profile import DEFAULT_BATCH, DEFAULT_EPISODES, DEFAULT_GRID_KM, load_profile, parse_override
 from rlhab.runs import read_profile
 
 
@@ -19,11 +19,11 @@ def register(app: typer.Typer) -> None:
         run: Path = typer.Option(..., "--run", help="a training run folder (from rlhab train)"),
         set_: Optional[list[str]] = typer.Option(None, "--set", help="override a key of the run's profile, e.g. --set agents=11 (a set policy flies any team size; repeatable)"),
         checkpoint: str = typer.Option("best", "--checkpoint", help="best or last"),
-        episodes: int = typer.Option(100, "--episodes", "-n", help="episodes 0..n-1 of the seed"),
+        episodes: int = typer.Option(DEFAULT_EPISODES, "--episodes", "-n", help="episodes 0..n-1 of the seed"),
         seed: Optional[int] = typer.Option(None, "--seed", help="episode seed (default: the profile's seed)"),
         out: Optional[Path] = typer.Option(None, "--out", help="run folder (default: a new one under the store's runs/evaluate/); an interrupted run into it resumes"),
-        batch_size: int = typer.Option(128, "--batch-size", help="episodes simulated at once (results do not depend on it)"),
-        grid_km: float = typer.Option(5.0, "--grid-km", help="cell size of the coverage metrics' grid"),
+        batch_size: int = typer.Option(DEFAULT_BATCH, "--batch-size", help="episodes simulated at once (results do not depend on it)"),
+        grid_km: float = typer.Option(DEFAULT_GRID_KM, "--grid-km", help="cell size of the coverage metrics' grid"),
         device: str = typer.Option("cpu", "--device", help="cpu or cuda"),
         animate: Optional[Path] = typer.Option(None, "--animate", help="also write episode 0 as an animated GIF (e.g. out.gif)"),
     ) -> None:

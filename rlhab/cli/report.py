@@ -8,6 +8,7 @@ from typing import Optional
 import typer
 
 from rlhab.cli.common import console, err_console, fail, guarded
+from rlhab.profile import DEFAULT_GRID_KM
 
 
 def register(app: typer.Typer) -> None:
@@ -22,7 +23,7 @@ def register(app: typer.Typer) -> None:
         episodes_shown: int = typer.Option(4, "--episodes-shown", help="episodes drawn side by side in the trajectory figures"),
         bootstrap: int = typer.Option(10_000, "--bootstrap", help="bootstrap resamples for the confidence intervals"),
         seed: int = typer.Option(0, "--seed", help="seed of the bootstrap resampling"),
-        grid_km: float = typer.Option(5.0, "--grid-km", help="cell size of the coverage heatmaps"),
+        grid_km: float = typer.Option(DEFAULT_GRID_KM, "--grid-km", help="cell size of the coverage heatmaps"),
     ) -> None:
         """Compare controllers on identical episodes: summary table, figures (PNG + SVG), CSVs, report.html.
         Runs of several seeds (a sweep's) are pooled: mean over seeds with 95 % intervals, per-seed rows."""

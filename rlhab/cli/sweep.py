@@ -8,6 +8,7 @@ from typing import Optional
 import typer
 
 from rlhab.cli.common import SetOpt, console, err_console, guarded
+from rlhab.profile import DEFAULT_EPISODES
 
 
 def register(app: typer.Typer) -> None:
@@ -19,7 +20,7 @@ def register(app: typer.Typer) -> None:
         jobs: str = typer.Option("baseline,train,evaluate", "--jobs", help="comma-separated: baseline, train, evaluate (evaluate needs train)"),
         set_: Optional[list[str]] = SetOpt,
         grid: Optional[list[str]] = typer.Option(None, "--grid", help="a profile key and its values, e.g. --grid agents=4,6,11 (repeatable: the product)"),
-        episodes: int = typer.Option(100, "--episodes", "-n", help="episodes 0..n-1 of each seed for baseline and evaluate"),
+        episodes: int = typer.Option(DEFAULT_EPISODES, "--episodes", "-n", help="episodes 0..n-1 of each seed for baseline and evaluate"),
         steps: Optional[int] = typer.Option(None, "--steps", help="training steps (default: the profile's qmix.total_steps)"),
         workers: Optional[int] = typer.Option(None, "--workers", help="CPUs of the local Ray instance (default: all cores)"),
         address: Optional[str] = typer.Option(None, "--address", help="host:port of a Ray cluster (default: $RAY_ADDRESS, else a local instance); local: a local instance even so; none: in this process, without Ray"),

@@ -21,7 +21,7 @@ from rlhab.marl.qmix import check_device, set_torch_threads
 from rlhab.marl.set_networks import set_own_size
 from rlhab.metrics import DEFAULT_GRID_KM, check_grid_km, episode_metrics, summarize_rows
 from rlhab.observe_set import SetObservation, own_size
-from rlhab.profile import MAX_BATCH, MAX_EPISODES, check_int, check_seed, load_profile
+from rlhab.profile import DEFAULT_BATCH, DEFAULT_EPISODES, MAX_BATCH, MAX_EPISODES, check_int, check_seed, load_profile
 from rlhab.rollout import rollout
 from rlhab.runs import CHECKPOINTS, check_out_dir, existing_checkpoint, check_claim, owned_folder, partial_dir, profile_digest, read_profile, write_run
 from rlhab.store import Store, sha256_file
@@ -39,10 +39,10 @@ class EvaluateResult:
 def evaluate_run(
     train_dir: Path,
     checkpoint: str = "best",
-    episodes: int = 100,
+    episodes: int = DEFAULT_EPISODES,
     seed: int | None = None,
     out_dir: Path | None = None,
-    batch_size: int = 128,
+    batch_size: int = DEFAULT_BATCH,
     grid_km: float = DEFAULT_GRID_KM,
     device: str = "cpu",
     progress: Callable[[int], None] | None = None,

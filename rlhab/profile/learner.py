@@ -7,7 +7,7 @@ from typing import Literal
 from pydantic import Field, ValidationInfo, field_validator, model_serializer
 
 from rlhab.profile.base import _Section
-from rlhab.profile.limits import MAX_LAYER_WIDTH, STEPS_MAX
+from rlhab.profile.limits import MAX_AGENTS, MAX_LAYER_WIDTH, STEPS_MAX
 
 DEMO_KEYS = ("demonstrations", "demonstration_episodes", "demo_loss", "bc_pretrain_updates", "demo_margin", "demo_loss_weight")
 
@@ -107,8 +107,8 @@ class QMIXSection(_Section):
     @field_validator("train_agents")
     @classmethod
     def _team_range(cls, v: tuple[int, int] | None, info: ValidationInfo) -> tuple[int, int] | None:
-        if v is not None and not (1 <= v[0] <= v[1] <= 64):
-            raise ValueError("must be [min, max] team sizes with 1 <= min <= max <= 64")
+        if v is not None and not (1 <= v[0] <= v[1] <= MAX_AGENTS):
+            raise ValueError(f"must be [min, max] team sizes with 1 <= min <= max <= {MAX_AGENTS}")
         if v is not None and info.data.get("agent_net") != "set":
             raise ValueError("needs qmix.agent_net set (an mlp network flies one team size)")
         return v

@@ -1,4 +1,5 @@
-"""The bounds every profile key, CLI number and library argument share: one seed range, step counts, sizes."""
+"""The bounds and defaults every profile key, CLI number and library argument share: one seed range,
+step counts, sizes, and the defaults of the commands' episodes, batch and coverage grid."""
 
 from __future__ import annotations
 
@@ -10,6 +11,12 @@ from pydantic import Field
 from rlhab.errors import RlhabError, shown
 
 DEFAULT_PROFILE = "six_agents.yaml"
+DEFAULT_EPISODES = 100  # episodes 0..n-1 of a seed that a baseline, evaluate or sweep run flies
+DEFAULT_BATCH = 128  # episodes simulated at once (results do not depend on it)
+DEFAULT_GRID_KM = 5.0  # cell size of the coverage metrics' and heatmaps' grid
+MAX_AGENTS = 64  # balloons in a team (a profile's agents, a set policy's team sizes)
+MAX_REGION_KM = 2000.0  # a circle's radius, a sensor radius, a polygon's reach from the centre
+MAX_ALTITUDE_KM = 60.0  # the top of any flight band, and the widest altitude tolerance
 SEED_MAX = 2**63 - 1  # one seed range for profiles, the CLI and the library
 Seed = Annotated[int, Field(ge=0, le=SEED_MAX, description="seeds episodes (and a run's networks and draws)")]
 STEPS_MAX = 10**12  # any count of steps or updates: far past any run, small enough for int64

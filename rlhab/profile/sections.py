@@ -12,7 +12,7 @@ from pydantic import BaseModel, Field, ValidationInfo, field_validator, model_se
 from rlhab.errors import shown
 from rlhab.profile.base import _Section
 from rlhab.profile.learner import QMIXSection
-from rlhab.profile.limits import MAX_PLAN_STEPS, Seed
+from rlhab.profile.limits import MAX_AGENTS, MAX_ALTITUDE_KM, MAX_PLAN_STEPS, MAX_REGION_KM, Seed
 from rlhab.geometry.frame import KM_PER_DEG
 from rlhab.regions import build_region
 from rlhab.regions import parse as region_parse
@@ -41,8 +41,8 @@ class Region(_Section):
     shape: Literal["circle", "polygon"] = "circle"
     center_lat: float = Field(35.0, ge=-89.0, le=89.0, description="degrees north")
     center_lon: float = Field(-106.6, ge=-180.0, le=360.0, description="degrees east")
-    coverage_radius_km: float = Field(150.0, gt=0.0, le=2000.0, description="the circle's radius (shape: circle)")
-    sensor_radius_km: float = Field(50.0, gt=0.0, le=2000.0)
+    coverage_radius_km: float = Field(150.0, gt=0.0, le=MAX_REGION_KM, description="the circle's radius (shape: circle)")
+    sensor_radius_km: float = Field(50.0, gt=0.0, le=MAX_REGION_KM)
     polygon: tuple[tuple[float, float], ...] | None = Field(None, description="[lat, lon] vertices (shape: polygon)")
     geojson: str | None = Field(None, min_length=1, description="GeoJSON Polygon/MultiPolygon file (shape: polygon)")
     no_fly: tuple[tuple[tuple[float, float], ...], ...] | str | None = Field(None, description="no-fly zones: a list of [lat, lon] polygons, or a GeoJSON file's path")
@@ -101,8 +101,8 @@ class Region(_Section):
             source = "region.polygon" if self.polygon is not None else "region.geojson"
             outline = _named(source, region_parse.outline_lonlat, self)
             extent = region_parse.max_extent_km(outline, self.center_lat, self.center_lon)
-            if extent > 2000.0:
-                raise ValueError(f"{source} reaches {extent:,.0f} km from the centre (region.center_lat/lon): at most 2,000 km is allowed")
+            if extent > MAX_REGION_KM:
+                raise ValueError(f"{source} reaches {extent:,.0f} km from the centre (region.center_lat/lon): at most {MAX_REGION_KM:,.0f} km is allowed")
         zones = _named("region.no_fly", region_parse.section_no_fly, self)
         total = region_parse.vertex_count(outline) + region_parse.vertex_count(zones)
         if total > region_parse.MAX_VERTICES:
@@ -157,8 +157,8 @@ class Episode(_Section):
     @classmethod
     def _band(cls, v: tuple[float, float]) -> tuple[float, float]:
         lo, hi = v
-        if not (0.0 <= lo < hi <= 60.0):
-            raise ValueError("must be [min, max] with 0 <= min < max <= 60")
+        if not (0.0 <= lo < hi <= MAX_ALTITUDE_KM):
+            raise ValueError(f"must be [min, max] with 0 <= min < max <= {MAX_ALTITUDE_KM:g}")
         return v
 
 
@@ -274,13 +274,13 @@ class BaselineSection(_Section):
     lloyd_iterations: int = Field(20, ge=0, le=1000)
     reassign_interval_steps: int = Field(10, ge=1, le=1_000_000, description="steps between waypoint re-assignments")
     hysteresis_deg: float = Field(15.0, ge=0.0, le=180.0, description="a new target altitude must head this much better")
-    altitude_tolerance_km: float = Field(0.15, ge=0.0, le=60.0, description="maintain when this close to the target altitude")
+    altitude_tolerance_km: float = Field(0.15, ge=0.0, le=MAX_ALTITUDE_KM, description="maintain when this close to the target altitude")
 
 
 class Profile(_Section):
     """A whole mission: team, region, episode, winds, observation, reward, controllers."""
 
-    agents: int = Field(6, ge=1, le=64)
+    agents: int = Field(6, ge=1, le=MAX_AGENTS)
     seed: Seed = 0
     region: Region = Region()
     episode: Episode = Episode()

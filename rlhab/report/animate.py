@@ -22,6 +22,7 @@ import numpy as np
 
 from rlhab.errors import RlhabError
 from rlhab.metrics import coverage_heatmap
+from rlhab.profile import DEFAULT_GRID_KM
 from rlhab.regions import Region, build_region
 from rlhab.report.figures import balloon_colors, draw_region, map_extent
 from rlhab.store import atomic_path
@@ -96,7 +97,7 @@ def cumulative_heat(x_km, y_km, steps, region: Region, sensor_radius_km: float, 
         yield cum
 
 
-def episode_frames(traj_dataset, profile, episode: int = 0, *, max_frames: int = 120, grid_km: float = 5.0) -> EpisodeFrames:
+def episode_frames(traj_dataset, profile, episode: int = 0, *, max_frames: int = 120, grid_km: float = DEFAULT_GRID_KM) -> EpisodeFrames:
     """What each frame of episode `episode` of a trajectories Dataset (dims episode, step, agent) shows."""
     a = _episode_arrays(traj_dataset, episode)
     x, y, inside = a["x_km"], a["y_km"], a["inside"].astype(bool)
@@ -136,7 +137,7 @@ def animate_episode(
     fps: float = 10.0,
     max_frames: int = 120,
     size_px: tuple[int, int] = (900, 500),
-    grid_km: float = 5.0,
+    grid_km: float = DEFAULT_GRID_KM,
 ) -> Path:
     """Render episode `episode` of a trajectories Dataset (dims episode, step, agent) to a GIF."""
     out_path = Path(out_path)

@@ -24,7 +24,7 @@ import numpy as np
 from rlhab.version import __version__
 from rlhab.errors import RlhabError, StoreError
 from rlhab.metrics import check_grid_km, coverage_heatmap
-from rlhab.profile import check_int, check_seed
+from rlhab.profile import DEFAULT_GRID_KM, check_int, check_seed
 from rlhab.regions import build_region
 from rlhab.report import figures as F
 from rlhab.report.html import report_html
@@ -270,7 +270,7 @@ def compare_report(
     shown_episodes: int = 4,
     resamples: int = 10_000,
     seed: int = 0,
-    grid_km: float = 5.0,
+    grid_km: float = DEFAULT_GRID_KM,
     progress: Callable[[str], None] | None = None,
     sweep: Path | None = None,
 ) -> ReportResult:

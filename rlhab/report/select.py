@@ -24,7 +24,7 @@ from typing import Any
 import yaml
 
 from rlhab.errors import RlhabError, StoreError
-from rlhab.profile import BaselineSection, Profile, load_profile
+from rlhab.profile import DEFAULT_EPISODES, BaselineSection, Profile, load_profile
 from rlhab.report.labels import REFERENCES
 from rlhab.runs import (
     EPISODE_KINDS, TRAIN_KIND, Run, TrainRun, describe_signature, find_runs, find_train_runs, load_any, load_train_run,
@@ -182,7 +182,7 @@ def _set_args(profile: Profile) -> list[str]:
 
 def baseline_command(run: Run, controller: str = DEFAULT_BASELINE_CONTROLLER) -> str:
     """The `rlhab baseline` call (in backquotes) that flies the same episodes as `run` with `controller`."""
-    n = len(run.rows) or int(run.meta.get("episodes", 100))
+    n = len(run.rows) or int(run.meta.get("episodes", DEFAULT_EPISODES))
     episodes = sorted(int(r["episode"]) for r in run.rows)
     args = ["rlhab", "baseline", "--profile", run.profile.name, *_set_args(run.profile), "--episodes", str(n), "--seed", str(run.meta.get("seed", 0))]
     if controller != DEFAULT_BASELINE_CONTROLLER:
@@ -195,7 +195,7 @@ def baseline_command(run: Run, controller: str = DEFAULT_BASELINE_CONTROLLER) ->
 
 def evaluate_command(ref: Run, train: TrainRun | None) -> str:
     """The `rlhab evaluate` call (after `rlhab train` when no training run exists) for `ref`'s episodes."""
-    n = len(ref.rows) or int(ref.meta.get("episodes", 100))
+    n = len(ref.rows) or int(ref.meta.get("episodes", DEFAULT_EPISODES))
     seed = str(ref.meta.get("seed", 0))
     if train is not None:
         return f"`{_shell(['rlhab', 'evaluate', '--run', str(train.dir), '--episodes', str(n), '--seed', seed])}`"

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 from rlhab.errors import RlhabError
-from rlhab.profile import check_int
+from rlhab.profile import DEFAULT_EPISODES, check_int
 from rlhab.runs import check_out_dir, owned_folder
 from rlhab.store import Store
 from rlhab.sweep.address import resolve_address
@@ -54,7 +54,7 @@ def run_sweep(
     jobs: str | Sequence[str] = JOBS,
     sets: Mapping[str, Any] | None = None,
     grid: Mapping[str, Sequence[Any]] | None = None,
-    episodes: int = 100,
+    episodes: int = DEFAULT_EPISODES,
     steps: int | None = None,
     workers: int | None = None,
     address: str | None = None,

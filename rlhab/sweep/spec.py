@@ -19,7 +19,7 @@ from typing import Any, Mapping, Sequence
 import yaml
 
 from rlhab.errors import RlhabError, shown
-from rlhab.profile import MAX_EPISODES, STEPS_MAX, check_int, check_seed, load_profile, read_yaml
+from rlhab.profile import DEFAULT_EPISODES, MAX_EPISODES, STEPS_MAX, check_int, check_seed, load_profile, read_yaml
 
 JOBS = ("baseline", "train", "evaluate")
 MAX_SEEDS = 10_000
@@ -151,7 +151,7 @@ def make_spec(
     jobs: str | Sequence[str] = JOBS,
     sets: Mapping[str, Any] | None = None,
     grid: Mapping[str, Sequence[Any]] | None = None,
-    episodes: int = 100,
+    episodes: int = DEFAULT_EPISODES,
     steps: int | None = None,
 ) -> SweepSpec:
     """Check a sweep's arguments before any work: the trial count first (MAX_TRIALS), then each
