@@ -8,7 +8,7 @@ from pydantic import AfterValidator, Field, ValidationInfo, field_validator, mod
 
 from rlhab.choices import AGENT_NETS, DEMO_LOSSES, DEMONSTRATIONS, HYPER_ACTIVATIONS, MIXERS, STATE_NORMS, Registry
 from rlhab.profile.base import _Section
-from rlhab.profile.limits import MAX_LAYER_WIDTH, STEPS_MAX
+from rlhab.profile.limits import MAX_AGENTS, MAX_LAYER_WIDTH, STEPS_MAX
 
 def named(registry: Registry, test: Callable | None = None) -> type:
     """The type of a setting that names a choice: a name of `registry` (whose entry passes `test`),
@@ -123,8 +123,8 @@ class QMIXSection(_Section):
     @field_validator("train_agents")
     @classmethod
     def _team_range(cls, v: tuple[int, int] | None, info: ValidationInfo) -> tuple[int, int] | None:
-        if v is not None and not (1 <= v[0] <= v[1] <= 64):
-            raise ValueError("must be [min, max] team sizes with 1 <= min <= max <= 64")
+        if v is not None and not (1 <= v[0] <= v[1] <= MAX_AGENTS):
+            raise ValueError(f"must be [min, max] team sizes with 1 <= min <= max <= {MAX_AGENTS}")
         net, sized = info.data.get("agent_net"), lambda a: a.any_team_size
         if v is not None and not AGENT_NETS.holds(net, sized):
             raise ValueError(f"needs qmix.agent_net {AGENT_NETS.either(sized)} (an {net} network flies one team size)")
