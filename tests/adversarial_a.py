@@ -28,11 +28,11 @@ ROOT = Path(tempfile.mkdtemp(prefix="rlhab-adversarial-"))
 os.environ["RLHAB_HOME"] = str(ROOT / "home")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import rlhab.baseline.run as baseline_run
-import rlhab.marl.evaluate as marl_evaluate
-import rlhab.marl.run as marl_run
+import rlhab.jobs.baseline as baseline_job
+import rlhab.jobs.evaluate as evaluate_job
+import rlhab.jobs.qmix_run as qmix_run
 import rlhab.store as store_mod
-from qmix_helpers import tiny_set_args
+from tiny import tiny_set_args
 from rlhab.cli.main import app
 from rlhab.profile import load_profile
 from rlhab.store import Store
@@ -73,7 +73,7 @@ def attempt(label: str, argv: list[str], check=lambda out: True, expect_ok: bool
 def main() -> None:
     store = Store.default()
     winds = load_winds(load_profile("six_agents.yaml"), store)
-    for mod in (marl_run, marl_evaluate, baseline_run):
+    for mod in (qmix_run, evaluate_job, baseline_job):
         mod.load_winds = lambda profile, store=None: winds
     runner = CliRunner()
     trained = ROOT / "trained"

@@ -26,7 +26,7 @@ os.environ.pop("CDSAPI_RC", None)
 
 from cds_stub import CdsStub  # noqa: E402
 from igra2_helpers import write_month  # noqa: E402
-from qmix_helpers import tiny_set_args  # noqa: E402
+from tiny import tiny_set_args  # noqa: E402
 from rlhab.cli.main import app  # noqa: E402
 
 runner = CliRunner()
@@ -256,7 +256,7 @@ for what, text in (("a list of numbers", "[1, 2]"), ("not JSON", "{"), ("binary"
     attempt(f"episodes.json {what} (report)", ["report", "--compare", "baseline", "--runs", str(base_dir), "--out", str(ROOT / "rep2")])
 
 # a half-done baseline: its .partial batches damaged in every way, then resumed
-from qmix_helpers import TINY  # noqa: E402
+from tiny import TINY  # noqa: E402
 from rlhab.controllers.greedy import VoronoiController  # noqa: E402
 from rlhab.profile import load_profile  # noqa: E402
 from rlhab.rollout import rollout  # noqa: E402

@@ -25,7 +25,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from loopback_helpers import UnansweredPort, closed_port  # noqa: E402
-from qmix_helpers import tiny_set_args  # noqa: E402
+from tiny import tiny_set_args  # noqa: E402
 
 RLHAB = str(Path(sys.executable).with_name("rlhab"))
 ROOT = Path(tempfile.mkdtemp(prefix="rlhab-adv-c-"))

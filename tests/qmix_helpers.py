@@ -75,44 +75,6 @@ def greedy_return(policy) -> float:
     return total
 
 
-# the real six-agent profile shrunk to seconds: 3 balloons, 30-step episodes, a 16-unit network
-TINY = {
-    "agents": 3,
-    "episode.steps": 30,
-    "qmix.decision_interval_steps": 5,
-    "qmix.num_envs": 4,
-    "qmix.total_steps": 240,
-    "qmix.learning_starts": 40,
-    "qmix.batch_size": 16,
-    "qmix.buffer_size": 1000,
-    "qmix.hidden_sizes": [16],
-    "qmix.mixer_embed_dim": 8,
-    "qmix.updates_per_env_step": 0.25,
-    "qmix.epsilon_decay_steps": 200,
-    "qmix.target_update_interval": 5,
-    "qmix.eval_interval_steps": 120,
-    "qmix.eval_episodes": 2,
-    "qmix.checkpoint_interval_steps": 120,
-    "qmix.log_interval_steps": 40,
-}
-
-
-def tiny_profile(**more):
-    from rlhab.profile import load_profile
-
-    return load_profile("six_agents.yaml", {**TINY, **more})
-
-
-def tiny_set_args(**more) -> list[str]:
-    """TINY as `--set key=value` CLI arguments."""
-    import json
-
-    args: list[str] = []
-    for k, v in {**TINY, **more}.items():
-        args += ["--set", f"{k}={json.dumps(v)}"]
-    return args
-
-
 class TimeLimitGame(TwoStepGame):
     """Two agents, reward 1 a step, truncated (never terminated) after 3 steps; obs = [t / 3, 0, 0]."""
 

@@ -20,10 +20,7 @@ from benchmarl.experiment.callback import Callback  # noqa: E402
 from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E402
 from typer.testing import CliRunner  # noqa: E402
 
-import rlhab.baseline.run as baseline_run  # noqa: E402
 import rlhab.integrations.benchmarl as bm_task  # noqa: E402
-import rlhab.integrations.benchmarl_run as bm_run  # noqa: E402
-import rlhab.marl.evaluate as marl_evaluate  # noqa: E402
 from rlhab.cli.main import app  # noqa: E402
 from rlhab.integrations.benchmarl import RlhabTask  # noqa: E402
 from rlhab.integrations.benchmarl_run import build_configs, export_actor, parse_settings  # noqa: E402
@@ -32,16 +29,11 @@ from rlhab.marl.vec import EVAL_SEED_OFFSET, TRAIN_SEED_OFFSET  # noqa: E402
 from rlhab.profile import load_profile  # noqa: E402
 from rlhab.sim import Simulator  # noqa: E402
 
+from tiny import tiny_set_args  # noqa: E402
+
 SHORT = {"episode.steps": 40, "qmix.eval_interval_steps": 160, "qmix.eval_episodes": 2}  # 4 decisions of 10 steps
 TINY_SETS = ["benchmarl.experiment.on_policy_n_envs_per_worker=2", "benchmarl.experiment.on_policy_minibatch_size=4",
              "benchmarl.experiment.on_policy_n_minibatch_iters=1", "benchmarl.model.num_cells=[16,16]"]  # fmt: skip
-
-
-@pytest.fixture()
-def shared_winds(embedded_home, winds6, monkeypatch):
-    for mod in (bm_task, bm_run, marl_evaluate, baseline_run):
-        monkeypatch.setattr(mod, "load_winds", lambda profile, store=None: winds6)
-    return winds6
 
 
 def test_the_bundled_profiles_are_tasks_with_unbatched_specs(shared_winds):
@@ -178,6 +170,38 @@ def test_without_benchmarl_the_line_names_the_extra(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     lines = [ln for ln in out.stderr.splitlines() if ln.strip()]
     assert out.returncode == 2 and len(lines) == 1 and "rlhab[benchmarl]" in lines[0], out.stderr
+
+
+def test_a_sweep_over_algorithms_trains_and_evaluates_each_and_the_report_takes_them(shared_winds, tmp_path, monkeypatch):
+    """`--grid algorithm=qmix,mappo`: a job argument, not a profile key, in the trial folders' names;
+    each evaluate flies its own training's policy, and `rlhab report --sweep` pools them."""
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    out = tmp_path / "sweep"
+    sets = tiny_set_args(**SHORT)
+    r = CliRunner().invoke(app, ["sweep", *sets, "--seeds", "0", "--jobs", "baseline,train,evaluate", "--grid", "algorithm=qmix,mappo",
+                                 "-n", "2", "--steps", "160", "--address", "none", "--out", str(out)])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert sorted(p.name for p in (out / "baseline").iterdir()) == ["six_agents-seed0"]  # the baseline trains nothing: once
+    for algorithm in ("qmix", "mappo"):
+        label = f"six_agents-algorithm={algorithm}-seed0"
+        train = json.loads((out / "train" / label / "run.json").read_text())
+        ev = json.loads((out / "evaluate" / label / "run.json").read_text())
+        assert train["controller"] == algorithm and train["status"] == "finished"
+        assert ev["controller"] == algorithm and ev["train_run"] == str((out / "train" / label).resolve()) and ev["episodes"] == 2
+    rep = tmp_path / "report"
+    r = CliRunner().invoke(app, ["report", "--compare", "baseline", "--sweep", str(out), "--out", str(rep), "--bootstrap", "200"])
+    assert r.exit_code == 0, r.output
+    report = (rep / "report.json").read_text()
+    assert "mappo" in report and "qmix" in report
+
+
+def test_a_sweep_of_a_benchmarl_algorithm_without_the_extra_is_one_line(tmp_path):
+    code = ("import sys\nsys.modules['benchmarl'] = None\nfrom rlhab.cli.main import app\n"
+            f"app(['sweep', '--seeds', '0', '--jobs', 'train', '--grid', 'algorithm=qmix,mappo', '--address', 'none', '--out', {str(tmp_path / 's')!r}])")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    lines = [ln for ln in out.stderr.splitlines() if ln.strip()]
+    assert out.returncode == 2 and len(lines) == 1 and "algorithm mappo" in lines[0] and "rlhab[benchmarl]" in lines[0], out.stderr
+    assert not (tmp_path / "s").exists()
 
 
 def test_a_resumed_training_continues_from_benchmarl_s_checkpoint(shared_winds, tmp_path, monkeypatch):

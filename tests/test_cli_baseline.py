@@ -7,8 +7,8 @@ import json
 import pytest
 from typer.testing import CliRunner
 
-import rlhab.baseline.run as baseline_run
-from rlhab.baseline import VoronoiController, run_baseline
+from rlhab.baseline import VoronoiController
+from rlhab.jobs import run_baseline
 from rlhab.cli.main import app
 from rlhab.controllers import CONTROLLERS
 from rlhab.metrics import METRIC_COLUMNS
@@ -18,13 +18,6 @@ from rlhab.store import Store
 from baseline_helpers import tiny_profile
 
 TINY_SETS = ["--set", "episode.steps=30", "--set", "agents=3"]
-
-
-@pytest.fixture()
-def shared_winds(embedded_home, winds6, monkeypatch):
-    """The CLI loads the session's already-loaded embedded winds instead of reading them again."""
-    monkeypatch.setattr(baseline_run, "load_winds", lambda profile, store=None: winds6)
-    return winds6
 
 
 def _files(run_dir):
@@ -82,7 +75,7 @@ def test_out_that_is_a_file_is_refused(shared_winds, tmp_path):
 
 def test_default_run_folder_is_in_the_store(winds6, tmp_path):
     store = Store(tmp_path / "home")
-    result = run_baseline(tiny_profile(), episodes=2, store=store, winds=winds6)
+    result = run_baseline(profile=tiny_profile(), episodes=2, store=store, winds=winds6)
     assert result.run_dir.parent == store.runs_dir / "baseline"
     assert result.run_dir.name.startswith("six_agents-")
     assert set(result.summary) == set(METRIC_COLUMNS)
@@ -103,13 +96,13 @@ def test_an_interrupted_baseline_resumes_into_the_same_folder(winds6, tmp_path, 
     store = Store(tmp_path / "home")
     monkeypatch.setitem(CONTROLLERS, "greedy", CtrlC)
     with pytest.raises(KeyboardInterrupt):
-        run_baseline(profile, episodes=3, out_dir=tmp_path / "run", batch_size=2, store=store, winds=winds6)
+        run_baseline(profile=profile, episodes=3, out_dir=tmp_path / "run", batch_size=2, store=store, winds=winds6)
     assert not (tmp_path / "run" / "run.json").exists()
     assert len(list((tmp_path / "run" / ".partial").glob("batch-*.npz"))) == 1
-    run_baseline(profile, episodes=3, out_dir=tmp_path / "run", batch_size=2, store=store, winds=winds6)
+    run_baseline(profile=profile, episodes=3, out_dir=tmp_path / "run", batch_size=2, store=store, winds=winds6)
     assert CtrlC.resets == 3  # the resumed run flew only the second batch
     monkeypatch.undo()
-    run_baseline(profile, episodes=3, out_dir=tmp_path / "fresh", store=store, winds=winds6)
+    run_baseline(profile=profile, episodes=3, out_dir=tmp_path / "fresh", store=store, winds=winds6)
     assert _files(tmp_path / "run") == _files(tmp_path / "fresh")
 
 
@@ -130,11 +123,11 @@ def test_animate_needs_a_gif_name_before_anything_runs(shared_winds, tmp_path):
 
 
 def test_ctrl_c_says_how_to_resume(shared_winds, tmp_path, monkeypatch):
-    def interrupted(profile, episodes, seed, out, batch_size, grid_km, progress, started):
+    def interrupted(*, profile, episodes, seed, out_dir, batch_size, grid_km, progress, started):
         started(tmp_path / "runs" / "baseline" / "six_agents-x", episodes * profile.episode.steps)
         raise KeyboardInterrupt
 
-    monkeypatch.setattr("rlhab.cli.baseline.run_baseline", interrupted)
+    monkeypatch.setattr("rlhab.jobs.baseline.run_baseline", interrupted)
     result = CliRunner().invoke(app, ["baseline", *TINY_SETS])
     assert result.exit_code == 130
     assert f"--out {tmp_path / 'runs' / 'baseline' / 'six_agents-x'}" in result.output.replace("\n", "")

@@ -10,29 +10,20 @@ import pytest
 import xarray as xr
 from typer.testing import CliRunner
 
-import rlhab.baseline.run as baseline_run
-import rlhab.marl.evaluate as marl_evaluate
-from qmix_helpers import TINY, tiny_profile
+from tiny import TINY, tiny_profile
 from rlhab.cli.main import app
 from rlhab.marl.policy import load_policy
-from rlhab.marl.run import train_run
+from rlhab.jobs import run_train
 from rlhab.observe import Observer
 from rlhab.runs import load_run
 from rlhab.sim import Simulator
 from rlhab.views import ForecastView
 
 
-@pytest.fixture()
-def shared_winds(embedded_home, winds6, monkeypatch):
-    monkeypatch.setattr(marl_evaluate, "load_winds", lambda profile, store=None: winds6)
-    monkeypatch.setattr(baseline_run, "load_winds", lambda profile, store=None: winds6)
-    return winds6
-
-
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory, winds6):
     out = tmp_path_factory.mktemp("train") / "run"
-    train_run(tiny_profile(), out=out, winds=winds6)
+    run_train(profile=tiny_profile(), out_dir=out, winds=winds6)
     return out
 
 

@@ -15,21 +15,13 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-import rlhab.marl.run as marl_run
-from qmix_helpers import TINY, tiny_profile, tiny_set_args
+from tiny import TINY, tiny_profile, tiny_set_args
 from rlhab.cli.main import app
 from rlhab.marl.policy import load_checkpoint
-from rlhab.marl.run import train_run
+from rlhab.jobs import run_train
 from rlhab.runs import METRICS_COLUMNS
 
 RLHAB = str(Path(sys.executable).parent / "rlhab")  # the installed console script
-
-
-@pytest.fixture()
-def shared_winds(embedded_home, winds6, monkeypatch):
-    """The CLI uses the session's already-loaded embedded winds instead of reading them again."""
-    monkeypatch.setattr(marl_run, "load_winds", lambda profile, store=None: winds6)
-    return winds6
 
 
 def _metrics(run_dir: Path) -> list[dict]:
@@ -95,7 +87,7 @@ def test_bad_arguments_give_one_line_and_status_2(shared_winds, tmp_path, args, 
 
 def test_resume_refuses_a_new_profile_and_an_occupied_out(shared_winds, tmp_path):
     out = tmp_path / "run"
-    train_run(tiny_profile(**{"qmix.total_steps": 40}), out=out)
+    run_train(profile=tiny_profile(**{"qmix.total_steps": 40}), out_dir=out)
     for given in ("four_agents.yaml", "six_agents.yaml"):  # the default, given, is given
         r1 = CliRunner().invoke(app, ["train", "--resume", str(out), "--profile", given])
         assert r1.exit_code == 2 and "leave out --profile" in r1.output
@@ -123,7 +115,7 @@ def _straight(tmp_path: Path, winds6) -> dict:
     torch.set_num_threads(1)  # as the subprocess runs: the same arithmetic
     try:
         out = tmp_path / "straight"
-        train_run(tiny_profile(**{"qmix.total_steps": 4000, "qmix.checkpoint_interval_steps": 40}), out=out, winds=winds6)
+        run_train(profile=tiny_profile(**{"qmix.total_steps": 4000, "qmix.checkpoint_interval_steps": 40}), out_dir=out, winds=winds6)
         return load_checkpoint(out / "checkpoints" / "last.pt")
     finally:
         torch.set_num_threads(n)

@@ -13,12 +13,12 @@ from typer.testing import CliRunner
 
 from baseline_helpers import tiny_profile as tiny_baseline_profile
 from loopback_helpers import one_error_line
-from qmix_helpers import tiny_profile
+from tiny import tiny_profile
 from rlhab.cli.main import app
 from rlhab.errors import RlhabError, StoreError
 from rlhab.marl.policy import load_checkpoint
 from rlhab.marl.qmix import QMIXConfig, Trainer
-from rlhab.marl.run import train_run
+from rlhab.jobs import run_train
 from rlhab.marl.vec import TRAIN_SEED_OFFSET, CoverageVecEnv
 from rlhab.rollout import rollout
 from rlhab.runs import load_run
@@ -48,7 +48,7 @@ class _Hold:
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory, winds6):
     out = tmp_path_factory.mktemp("trained") / "run"
-    train_run(tiny_profile(), out=out, winds=winds6)
+    run_train(profile=tiny_profile(), out_dir=out, winds=winds6)
     return out
 
 
@@ -136,10 +136,10 @@ def test_unreadable_metrics_are_named_when_read(tmp_path):
 
 @pytest.fixture(scope="module")
 def baseline_run(tmp_path_factory, winds6):
-    from rlhab.baseline.run import run_baseline
+    from rlhab.jobs import run_baseline
 
     out = tmp_path_factory.mktemp("baseline") / "run"
-    run_baseline(tiny_baseline_profile(), 2, 0, out, winds=winds6)
+    run_baseline(profile=tiny_baseline_profile(), episodes=2, seed=0, out_dir=out, winds=winds6)
     return out
 
 

@@ -8,7 +8,6 @@ import json
 import numpy as np
 import pytest
 import torch
-import yaml
 from typer.testing import CliRunner
 
 from rlhab.cli.main import app
@@ -17,22 +16,17 @@ import rlhab.marl.demos as demos
 from rlhab.marl.demos import fly_demonstrations, large_margin_loss, margin_weights, pretrain
 from rlhab.marl.qmix import QMIXConfig, Trainer
 from rlhab.marl.replay import DEMO, ReplayBuffer
-from rlhab.marl.run import train_run
+from rlhab.jobs import run_train
 from rlhab.marl.set_vec import coverage_vec_env
 from rlhab.marl.vec import DEMO_SEED_OFFSET, EVAL_SEED_OFFSET, TRAIN_SEED_OFFSET
 from rlhab.profile import QMIXSection, load_profile
 from rlhab.profile.learner import DEMO_KEYS
 from rlhab.sim import Simulator
 from rlhab.views import ForecastView
-from test_pins import TRAIN_SETS
+from tiny import pins_profile
 
 DEMO_SETS = {"qmix.demonstrations": "greedy", "qmix.demonstration_episodes": 4}
 DECISIONS = 240 // 5  # the pins profile: 240-step episodes, 5-step decisions
-
-
-def pins_profile(**more):
-    """tests/test_pins.py's tiny training (3 balloons, 240-step episodes, 5-step decisions), with changes."""
-    return load_profile("six_agents.yaml", {**{k: yaml.safe_load(v) for k, v in TRAIN_SETS.items()}, **more})
 
 
 def _trainer(profile, winds, **changes) -> Trainer:
@@ -212,15 +206,15 @@ def test_pretraining_on_greedy_demonstrations_makes_the_policy_fly_like_greedy(w
 # ---- a run -----------------------------------------------------------------------------------------------------
 def test_a_run_with_demonstrations_records_them_and_resumes_without_flying_again(winds6, tmp_path, monkeypatch):
     profile = pins_profile(**DEMO_SETS, **{"qmix.demo_loss": "margin", "qmix.bc_pretrain_updates": 20, "qmix.total_steps": 960})
-    run = train_run(profile, out=tmp_path / "run", winds=winds6)["run_dir"]
+    run = run_train(profile=profile, out_dir=tmp_path / "run", winds=winds6).run_dir
     meta = json.loads((run / "run.json").read_text())
     assert meta["demonstrations"]["transitions"] == 192 and meta["demonstrations"]["pretrain_updates"] == 20
     assert meta["updates"] == (960 - 240 + 20) // 4  # from the step that reaches learning_starts on, 5 a step of 20; none for pre-training
     header = (run / "metrics.csv").read_text().splitlines()
     assert all(r.split(",")[-1] != "" for r in header[1:])  # losses/demo_margin on every row
     monkeypatch.setattr(demos, "fly_demonstrations", lambda tr: pytest.fail("flown again on resume"))
-    again = train_run(resume=run, steps=1200, winds=winds6)
-    assert again["demonstrations"] == meta["demonstrations"] and again["env_steps"] == 1200
+    again = run_train(resume=run, steps=1200, winds=winds6)
+    assert again.meta["demonstrations"] == meta["demonstrations"] and again.env_steps == 1200
 
 
 # ---- bench: the policy's flight ------------------------------------------------------------------------------

@@ -10,7 +10,7 @@ BLOCK = "import sys\nfor m in ('torchrl', 'tensordict', 'benchmarl'): sys.module
 
 
 def test_rlhab_and_its_cli_import_without_the_extra():
-    code = BLOCK + "import rlhab, rlhab.cli.main, rlhab.marl.run, rlhab.bench, rlhab.sweep\nprint('ok')"
+    code = BLOCK + "import rlhab, rlhab.cli.main, rlhab.jobs, rlhab.bench, rlhab.sweep\nprint('ok')"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
 

@@ -17,33 +17,25 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-import rlhab.baseline.run as baseline_run
-import rlhab.marl.evaluate as marl_evaluate
-import rlhab.marl.run as marl_run
+import rlhab.jobs.baseline as baseline_job
+import rlhab.jobs.evaluate as evaluate_job
+import rlhab.jobs.qmix_run as qmix_run
 import rlhab.store as store_mod
-from qmix_helpers import tiny_profile, tiny_set_args
+from tiny import tiny_profile, tiny_set_args
 from rlhab.cli.main import app
 from rlhab.errors import RlhabError, StoreError
 from rlhab.marl.policy import load_checkpoint
-from rlhab.marl.run import train_run
+from rlhab.jobs import run_train
 from rlhab.runs import LOCK_FILE, folder_lock
 
 TINY_BASELINE = ["--set", "episode.steps=20", "--set", "agents=3", "-n", "2"]
-
-
-@pytest.fixture()
-def shared_winds(embedded_home, winds6, monkeypatch):
-    """Every job uses the session's loaded embedded winds instead of reading them again."""
-    for mod in (marl_run, marl_evaluate, baseline_run):
-        monkeypatch.setattr(mod, "load_winds", lambda profile, store=None: winds6)
-    return winds6
 
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory, embedded_store_root, winds6):
     """A finished tiny training run (240 steps, checkpoints at 120 and 240)."""
     run = tmp_path_factory.mktemp("trained") / "run"
-    train_run(tiny_profile(), out=run, winds=winds6, threads=1)
+    run_train(profile=tiny_profile(), out_dir=run, winds=winds6, threads=1)
     return run
 
 
@@ -89,10 +81,10 @@ def test_resume_before_the_first_checkpoint_starts_again_from_step_zero(tmp_path
         raise Stop  # killed before any checkpoint: run.json says 0 steps, no last.pt
 
     with pytest.raises(Stop):
-        train_run(prof, out=run, winds=shared_winds, threads=1, progress=stop)
+        run_train(profile=prof, out_dir=run, winds=shared_winds, threads=1, progress=stop)
     assert not (run / "checkpoints" / "last.pt").exists()
-    result = train_run(resume=run, winds=shared_winds, threads=1)
-    assert result["env_steps"] == prof.qmix.total_steps
+    result = run_train(resume=run, winds=shared_winds, threads=1)
+    assert result.env_steps == prof.qmix.total_steps
 
 
 def test_a_new_run_never_overwrites_an_old_runs_files(trained, tmp_path, shared_winds):
@@ -220,7 +212,7 @@ def test_a_full_disk_is_one_line_naming_the_file(disk_full, argv, trained, share
 
 def test_a_full_disk_in_the_middle_of_a_training_keeps_the_last_checkpoint(disk_full, tmp_path, shared_winds, monkeypatch):
     run = tmp_path / "run"
-    real = marl_run.save_checkpoint
+    real = qmix_run.save_checkpoint
     armed = []
 
     def save(path, sd):
@@ -229,7 +221,7 @@ def test_a_full_disk_in_the_middle_of_a_training_keeps_the_last_checkpoint(disk_
             armed.append(path)
             disk_full(run)  # the disk fills after the first last.pt (at 120 of 240 steps)
 
-    monkeypatch.setattr(marl_run, "save_checkpoint", save)
+    monkeypatch.setattr(qmix_run, "save_checkpoint", save)
     r = CliRunner().invoke(app, ["train", *tiny_set_args(), "--out", str(run), "--threads", "1"])
     assert r.exit_code == 2
     line = " ".join(_one_line(r.output).split())
@@ -260,12 +252,10 @@ def test_a_checkpoint_write_that_torch_reports_as_runtime_error_is_one_line(tmp_
     ["fetch-era5", "--month", "7", "--dry-run"],
     ["build-synthetic-winds", "--from", "embedded:sw-us-july", "--perturb"],
 ])  # fmt: skip
-def test_rlhab_home_being_a_file_is_one_line(argv, trained, tmp_path, monkeypatch, winds6):
+def test_rlhab_home_being_a_file_is_one_line(argv, trained, tmp_path, monkeypatch, job_winds):
     home = tmp_path / "home"
     home.write_text("not a folder")
     monkeypatch.setenv("RLHAB_HOME", str(home))
-    for mod in (marl_run, marl_evaluate, baseline_run):
-        monkeypatch.setattr(mod, "load_winds", lambda profile, store=None: winds6)
     r = CliRunner().invoke(app, [a.format(trained=trained) for a in argv])
     assert r.exit_code == 2, r.output
     assert f"RLHAB_HOME {home}: exists and is not a folder" in " ".join(_one_line(r.output).split())
@@ -280,8 +270,8 @@ def test_rlhab_home_being_a_file_is_one_line(argv, trained, tmp_path, monkeypatc
 ])  # fmt: skip
 @pytest.mark.parametrize("where", ["inside a file", "a file", "empty"])
 def test_a_bad_out_is_refused_before_any_work(argv, where, trained, tmp_path, shared_winds, monkeypatch):
-    monkeypatch.setattr(marl_evaluate, "rollout", None)  # any work would be a TypeError, not exit 2
-    monkeypatch.setattr(baseline_run, "rollout", None)
+    monkeypatch.setattr(evaluate_job, "rollout", None)  # any work would be a TypeError, not exit 2
+    monkeypatch.setattr(baseline_job, "rollout", None)
     blocker = tmp_path / "file"
     blocker.write_text("x")
     out = {"inside a file": str(blocker / "sub"), "a file": str(blocker), "empty": ""}[where]
@@ -323,8 +313,8 @@ def test_a_read_only_folder_is_one_line(tmp_path, shared_winds):
     ["baseline", *TINY_BASELINE, "--grid-km", "0", "--out", "{out}"],
 ])  # fmt: skip
 def test_a_bad_argument_leaves_no_folder_and_does_no_work(argv, trained, tmp_path, shared_winds, embedded_home, monkeypatch):
-    monkeypatch.setattr(marl_evaluate, "rollout", None)  # any rollout would be a TypeError, not exit 2
-    monkeypatch.setattr(baseline_run, "rollout", None)
+    monkeypatch.setattr(evaluate_job, "rollout", None)  # any rollout would be a TypeError, not exit 2
+    monkeypatch.setattr(baseline_job, "rollout", None)
     runs_before = sorted((embedded_home / "runs").rglob("*")) if (embedded_home / "runs").exists() else []
     out = tmp_path / "out"
     r = CliRunner().invoke(app, [a.format(out=out, trained=trained) for a in argv])
@@ -337,7 +327,7 @@ def test_a_bad_argument_leaves_no_folder_and_does_no_work(argv, trained, tmp_pat
 
 def test_library_calls_refuse_a_bad_device_before_the_folder(tmp_path, winds6):
     with pytest.raises(RlhabError) as err:
-        train_run(tiny_profile(), out=tmp_path / "t", device="bogus", winds=winds6)
+        run_train(profile=tiny_profile(), out_dir=tmp_path / "t", device="bogus", winds=winds6)
     assert err.value.param == "device" and not (tmp_path / "t").exists()
 
 

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-import rlhab.baseline.run as baseline_run
 from rlhab.cli.main import app
 from rlhab.controllers import CONTROLLERS, LookaheadController, VoronoiController, make_controller
 from rlhab.controllers.lookahead import predict
@@ -116,12 +115,6 @@ def test_results_are_reproducible_and_independent_of_the_batch_size(winds6):
         np.testing.assert_array_equal(value, b.arrays()[name], err_msg=name)
         np.testing.assert_array_equal(value[3:4], c.arrays()[name], err_msg=name)
     assert "extra:target_altitude_km" in a.arrays() and "extra:waypoint_x_km" in a.arrays()
-
-
-@pytest.fixture()
-def shared_winds(embedded_home, winds6, monkeypatch):
-    monkeypatch.setattr(baseline_run, "load_winds", lambda profile, store=None: winds6)
-    return winds6
 
 
 def test_the_cli_flies_the_planner_into_a_baseline_run_folder(shared_winds, tmp_path):

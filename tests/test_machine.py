@@ -6,8 +6,8 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from qmix_helpers import tiny_profile
-from rlhab.marl.run import train_run
+from tiny import tiny_profile
+from rlhab.jobs import run_train
 from rlhab.report.select import MACHINES_NOTE, machines_note
 from rlhab.runs.machine import cpu_model, describe_signature, machine_info, resumed_machines, run_signatures
 
@@ -64,11 +64,11 @@ def test_the_report_says_in_one_line_when_learned_runs_come_from_different_machi
 
 def test_a_training_resumed_on_another_machine_keeps_the_earlier_one(tmp_path, winds6):
     out = tmp_path / "r"
-    train_run(tiny_profile(), out=out, winds=winds6)
+    run_train(profile=tiny_profile(), out_dir=out, winds=winds6)
     meta = json.loads((out / "run.json").read_text())
     assert meta["machine"]["cpu"] == cpu_model() and "earlier_machines" not in meta
     meta["machine"] = INTEL if cpu_model() != INTEL["cpu"] else AMD  # as if the first session ran elsewhere
     Path(out / "run.json").write_text(json.dumps(meta))
-    train_run(resume=out, steps=280, winds=winds6)
+    run_train(resume=out, steps=280, winds=winds6)
     again = json.loads((out / "run.json").read_text())
     assert again["machine"]["cpu"] == cpu_model() and again["earlier_machines"] == [meta["machine"]]

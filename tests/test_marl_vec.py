@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from qmix_helpers import tiny_profile
+from tiny import tiny_profile
 from rlhab.marl.vec import CoverageVecEnv
 from rlhab.rewards import reward_function
 from rlhab.sim import Simulator

@@ -8,7 +8,6 @@ import csv
 import numpy as np
 import pytest
 import torch
-import yaml
 from typer.testing import CliRunner
 
 import rlhab.marl.qmix as qmix_module
@@ -17,20 +16,15 @@ from rlhab.marl import QMIXConfig
 from rlhab.marl.diagnostics import LIVE_COLUMN, hyper_live_frac, live_fraction
 from rlhab.marl.networks import QMixer, RunningNorm, VDNMixer
 from rlhab.marl.policy import load_checkpoint
-from rlhab.marl.run import train_run
+from rlhab.jobs import run_train
 from rlhab.marl.set_networks import SetQMixer
 from rlhab.observe_set import SetObserver, own_size
 from rlhab.profile import load_profile
 from rlhab.sim import Simulator
 from rlhab.views import ForecastView
-from test_pins import TRAIN_SETS
+from tiny import pins_profile
 
 L = 37  # the bundled profiles' observation levels
-
-
-def pins_profile(**more):
-    """tests/test_pins.py's tiny training (3 balloons, 1,920 steps, 425 updates), with changes."""
-    return load_profile("six_agents.yaml", {**{k: yaml.safe_load(v) for k, v in TRAIN_SETS.items()}, **more})
 
 
 def _rows(run_dir) -> list[dict]:
@@ -80,9 +74,9 @@ def test_the_set_mixer_counts_phi_on_the_balloons_present_only(winds6):
 @pytest.mark.parametrize("agent_net", ["mlp", "set"])
 def test_training_with_and_without_the_measurement_is_bit_identical(winds6, tmp_path, monkeypatch, agent_net):
     more = {"qmix.agent_net": agent_net, **({"qmix.train_agents": [2, 3]} if agent_net == "set" else {})}
-    measured = train_run(pins_profile(**more), out=tmp_path / "measured", winds=winds6)["run_dir"]
+    measured = run_train(profile=pins_profile(**more), out_dir=tmp_path / "measured", winds=winds6).run_dir
     monkeypatch.setattr(qmix_module, "mixer_diagnostics", lambda tr: {})
-    plain = train_run(pins_profile(**more), out=tmp_path / "plain", winds=winds6)["run_dir"]
+    plain = run_train(profile=pins_profile(**more), out_dir=tmp_path / "plain", winds=winds6).run_dir
     for name in ("best", "last"):
         a, b = (load_checkpoint(run / "checkpoints" / f"{name}.pt") for run in (measured, plain))
         for part in ("agent", "mixer", "target_agent", "target_mixer"):
@@ -97,7 +91,7 @@ def test_training_with_and_without_the_measurement_is_bit_identical(winds6, tmp_
 
 
 def test_a_mixer_without_hypernetworks_leaves_the_cell_empty(winds6, tmp_path):
-    run = train_run(pins_profile(**{"qmix.mixer": "vdn", "qmix.total_steps": 480}), out=tmp_path / "vdn", winds=winds6)["run_dir"]
+    run = run_train(profile=pins_profile(**{"qmix.mixer": "vdn", "qmix.total_steps": 480}), out_dir=tmp_path / "vdn", winds=winds6).run_dir
     assert [r[LIVE_COLUMN] for r in _rows(run)] == ["", ""]
 
 
@@ -176,7 +170,7 @@ def test_the_running_norm_merges_batches_into_the_mean_and_variance_of_all_rows(
 
 def test_a_running_norm_learns_every_batch_and_reaches_the_target_with_its_copies(winds6, tmp_path):
     """425 updates of 16 states; the target mixer is copied every 5 updates, the last at 425."""
-    run = train_run(pins_profile(**{"qmix.state_norm": "running"}), out=tmp_path / "run", winds=winds6)["run_dir"]
+    run = run_train(profile=pins_profile(**{"qmix.state_norm": "running"}), out_dir=tmp_path / "run", winds=winds6).run_dir
     sd = load_checkpoint(run / "checkpoints" / "last.pt")["learner"]
     assert sd["updates"] == 425 and int(sd["mixer"]["norm.count"]) == 425 * 16
     assert torch.equal(sd["target_mixer"]["norm.mean"], sd["mixer"]["norm.mean"])

@@ -171,15 +171,13 @@ def test_the_kind_is_validated_and_the_paper_default_leaves_profile_yaml_as_it_w
 @pytest.mark.slow
 @pytest.mark.parametrize("agent_net", ["mlp", "set"])
 def test_a_waypoint_policy_trains_and_is_evaluated_on_its_own_layout(agent_net, tmp_path, winds6, embedded_store_root):
-    from rlhab.marl.evaluate import evaluate_run
-    from rlhab.marl.run import train_run
+    from rlhab.jobs import run_evaluate, run_train
     from rlhab.store import Store
 
-    from qmix_helpers import TINY
+    from tiny import SHORT, tiny_profile
 
-    sets = {**TINY, "episode.steps": 20, "qmix.total_steps": 160, "qmix.eval_interval_steps": 80, "qmix.checkpoint_interval_steps": 80,
-            "qmix.agent_net": agent_net, **WAYPOINT}  # fmt: skip
-    run = train_run(load_profile("six_agents.yaml", sets), seed=1, out=tmp_path / "train", winds=winds6, threads=1)["run_dir"]
+    profile = tiny_profile(**{**SHORT, "qmix.agent_net": agent_net, **WAYPOINT})
+    run = run_train(profile=profile, seed=1, out_dir=tmp_path / "train", winds=winds6, threads=1).run_dir
     assert "kind: waypoint" in (run / "profile.yaml").read_text()
-    result = evaluate_run(run, episodes=2, seed=3, out_dir=tmp_path / "eval", store=Store(embedded_store_root))
+    result = run_evaluate(train_dir=run, episodes=2, seed=3, out_dir=tmp_path / "eval", store=Store(embedded_store_root))
     assert len(result.rows) == 2 and all(0.0 <= r["group_twr"] <= 1.0 for r in result.rows)

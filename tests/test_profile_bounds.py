@@ -246,13 +246,13 @@ def test_profile_help_says_where_a_profile_comes_from():
 
 
 def test_library_arguments_have_the_same_bounds(winds6, embedded_home, tmp_path):
-    from rlhab.baseline import run_baseline
+    from rlhab.jobs import run_baseline
 
     prof = load_profile("six_agents.yaml", {"episode.steps": 10})
     for kwargs, param in [({"seed": -1}, "seed"), ({"seed": SEED_MAX + 1}, "seed"), ({"episodes": 2**70}, "episodes"),
                           ({"grid_km": math.nan}, "grid_km"), ({"grid_km": 0.01}, "grid_km")]:  # fmt: skip
         args = {"episodes": 2, **kwargs}
         with pytest.raises(RlhabError) as err:
-            run_baseline(prof, out_dir=tmp_path / "b", winds=winds6, **args)
+            run_baseline(profile=prof, out_dir=tmp_path / "b", winds=winds6, **args)
         assert err.value.param == param and str(err.value).startswith(param), str(err.value)
     assert not (tmp_path / "b").exists()

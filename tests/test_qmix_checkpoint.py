@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-from qmix_helpers import tiny_profile
+from tiny import tiny_profile
 from rlhab.errors import RlhabError
 from rlhab.marl.policy import load_checkpoint, load_policy
 from rlhab.marl.qmix import QMIXConfig, Trainer
-from rlhab.marl.run import train_run
+from rlhab.jobs import run_train
 from rlhab.marl.vec import TRAIN_SEED_OFFSET, CoverageVecEnv
 from rlhab.runs import METRICS_COLUMNS
 from rlhab.sim import Simulator
@@ -35,7 +35,7 @@ def _same_learner(a, b):
 def straight(tmp_path_factory, winds6):
     """The uninterrupted tiny run everything is compared with."""
     out = tmp_path_factory.mktemp("straight") / "run"
-    train_run(tiny_profile(), out=out, winds=winds6)
+    run_train(profile=tiny_profile(), out_dir=out, winds=winds6)
     return out
 
 
@@ -72,9 +72,9 @@ def test_checkpoint_round_trips_to_identical_outputs(straight, winds6):
 
 def test_resume_continues_exactly(straight, tmp_path, winds6):
     out = tmp_path / "run"
-    first = train_run(tiny_profile(), steps=120, out=out, winds=winds6)
-    assert first["env_steps"] == 120 and first["status"] == "finished"
-    train_run(resume=out, steps=240, winds=winds6)
+    first = run_train(profile=tiny_profile(), steps=120, out_dir=out, winds=winds6)
+    assert first.env_steps == 120 and first.meta["status"] == "finished"
+    run_train(resume=out, steps=240, winds=winds6)
     _same_learner(load_checkpoint(straight / "checkpoints" / "last.pt"), load_checkpoint(out / "checkpoints" / "last.pt"))
     assert _rows(out) == _rows(straight)
 
@@ -82,9 +82,9 @@ def test_resume_continues_exactly(straight, tmp_path, winds6):
 def test_a_resumed_run_continues_its_learning_rate_schedule(tmp_path, winds6):
     scheduled = {"qmix.lr_end": 5e-5, "qmix.lr_decay_steps": 200}
     straight_out, out = tmp_path / "straight", tmp_path / "run"
-    train_run(tiny_profile(**scheduled), out=straight_out, winds=winds6)
-    train_run(tiny_profile(**scheduled), steps=120, out=out, winds=winds6)
-    train_run(resume=out, steps=240, winds=winds6)
+    run_train(profile=tiny_profile(**scheduled), out_dir=straight_out, winds=winds6)
+    run_train(profile=tiny_profile(**scheduled), steps=120, out_dir=out, winds=winds6)
+    run_train(resume=out, steps=240, winds=winds6)
     a, b = load_checkpoint(straight_out / "checkpoints" / "last.pt"), load_checkpoint(out / "checkpoints" / "last.pt")
     _same_learner(a, b)
     assert a["learner"]["optimizer"]["param_groups"][0]["lr"] == b["learner"]["optimizer"]["param_groups"][0]["lr"] == pytest.approx(5e-5)
@@ -93,12 +93,12 @@ def test_a_resumed_run_continues_its_learning_rate_schedule(tmp_path, winds6):
 
 def test_resume_after_a_kill_drops_what_the_dead_session_logged_past_its_checkpoint(straight, tmp_path, winds6):
     out = tmp_path / "run"
-    train_run(tiny_profile(), steps=120, out=out, winds=winds6)
+    run_train(profile=tiny_profile(), steps=120, out_dir=out, winds=winds6)
     # as a kill -9 leaves it: rows logged after the checkpoint, a half-written checkpoint file
     with open(out / "metrics.csv", "a") as fh:
         fh.write("160,0,1.0,,,,0.5,99,99,,,\n")
     (out / "checkpoints" / ".last.pt.x1.part").write_bytes(b"\x80\x02half")
-    train_run(resume=out, steps=240, winds=winds6)
+    run_train(resume=out, steps=240, winds=winds6)
     assert _rows(out) == _rows(straight)
     _same_learner(load_checkpoint(straight / "checkpoints" / "last.pt"), load_checkpoint(out / "checkpoints" / "last.pt"))
 
@@ -111,14 +111,14 @@ def test_ctrl_c_writes_a_checkpoint_and_the_run_resumes_exactly(straight, tmp_pa
             os.kill(os.getpid(), signal.SIGINT)
 
     with pytest.raises(KeyboardInterrupt):
-        train_run(tiny_profile(), out=out, winds=winds6, progress=press_ctrl_c)
+        run_train(profile=tiny_profile(), out_dir=out, winds=winds6, progress=press_ctrl_c)
     sd = load_checkpoint(out / "checkpoints" / "last.pt")
     assert sd["counters"]["env_steps"] == 100
     assert "replay" in sd and int(sd["replay"]["size"]) == 100 // 5  # one transition per 5-step decision
     import json
 
     assert json.loads((out / "run.json").read_text())["status"] == "interrupted"
-    train_run(resume=out, winds=winds6)
+    run_train(resume=out, winds=winds6)
     _same_learner(load_checkpoint(straight / "checkpoints" / "last.pt"), load_checkpoint(out / "checkpoints" / "last.pt"))
 
 

@@ -11,11 +11,10 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from qmix_helpers import tiny_set_args
+from tiny import tiny_set_args
 from rlhab.cli.main import app
 from rlhab.errors import StoreError
 from rlhab.runs import OWNER_FILE, claim_folder
-from test_folder_faults import shared_winds  # noqa: F401 (a fixture)
 
 T = ["-n", "2", "--set", "episode.steps=60", "--set", "agents=3"]
 

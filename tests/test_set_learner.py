@@ -12,13 +12,12 @@ import torch
 from pettingzoo.test import parallel_api_test
 from typer.testing import CliRunner
 
-import rlhab.marl.evaluate as marl_evaluate
-from qmix_helpers import TINY, tiny_profile
+from tiny import SHORT, tiny_profile
 from rlhab.cli.main import app
 from rlhab.env import CoverageEnv
 from rlhab.errors import RlhabError
 from rlhab.marl import QMIXConfig, train_qmix
-from rlhab.marl.run import train_run
+from rlhab.jobs import run_train
 from rlhab.marl.set_networks import SetAgentNet, SetQMixer, SetVDNMixer, build_networks
 from rlhab.marl.set_vec import SetCoverageVecEnv, team_sizes
 from rlhab.observe_set import SetObserver, own_size, set_obs_size, set_state_size
@@ -33,12 +32,8 @@ L = 37  # the bundled profiles' observation levels
 R_KM, r_KM = 150.0, 50.0
 
 # TINY shrunk further: 2-4 balloons, 20-step episodes, 160 environment steps
-SET_TINY = {**TINY, "episode.steps": 20, "qmix.total_steps": 160, "qmix.eval_interval_steps": 80,
-            "qmix.checkpoint_interval_steps": 80, "qmix.agent_net": "set", "qmix.train_agents": [2, 4]}  # fmt: skip
-
-
 def set_profile(**more):
-    return load_profile("six_agents.yaml", {**SET_TINY, **more})
+    return tiny_profile(**{**SHORT, "qmix.agent_net": "set", "qmix.train_agents": [2, 4], **more})
 
 
 def observer_at(winds, n: int, max_agents: int | None = None):
@@ -154,7 +149,7 @@ def test_the_vec_env_flies_each_episode_at_its_size_and_resumes_exactly(winds6):
 
 
 def test_training_across_team_sizes_is_reproducible_for_a_seed(tmp_path, winds6):
-    runs = [train_run(set_profile(), seed=4, out=tmp_path / f"run{k}", winds=winds6, threads=1)["run_dir"] for k in (0, 1)]
+    runs = [run_train(profile=set_profile(), seed=4, out_dir=tmp_path / f"run{k}", winds=winds6, threads=1).run_dir for k in (0, 1)]
     text = [(r / "metrics.csv").read_text().splitlines() for r in runs]
     strip = lambda lines: [",".join(c for j, c in enumerate(ln.split(",")) if j != 2) for ln in lines]  # noqa: E731  (wall_s)
     assert strip(text[0]) == strip(text[1]) and len(text[0]) > 2
@@ -177,14 +172,8 @@ def test_train_agents_needs_the_set_network_and_the_set_network_needs_rlhabs_env
 @pytest.fixture(scope="module")
 def set_run(tmp_path_factory, winds6):
     out = tmp_path_factory.mktemp("setrun") / "run"
-    train_run(set_profile(), out=out, winds=winds6, threads=1)
+    run_train(profile=set_profile(), out_dir=out, winds=winds6, threads=1)
     return out
-
-
-@pytest.fixture()
-def shared_winds(embedded_home, winds6, monkeypatch):
-    monkeypatch.setattr(marl_evaluate, "load_winds", lambda profile, store=None: winds6)
-    return winds6
 
 
 @pytest.mark.parametrize("n", [2, 16])
@@ -198,7 +187,7 @@ def test_a_set_policy_flies_a_team_size_it_never_trained_on(shared_winds, set_ru
 
 
 def test_an_mlp_policy_at_another_team_size_is_refused_with_one_line(shared_winds, tmp_path, winds6):
-    train_run(tiny_profile(**{"episode.steps": 20, "qmix.total_steps": 80, "qmix.eval_interval_steps": 80}), out=tmp_path / "mlp", winds=winds6)
+    run_train(profile=tiny_profile(**{"episode.steps": 20, "qmix.total_steps": 80, "qmix.eval_interval_steps": 80}), out_dir=tmp_path / "mlp", winds=winds6)
     r = CliRunner().invoke(app, ["evaluate", "--run", str(tmp_path / "mlp"), "--episodes", "2", "--set", "agents=4"])
     assert r.exit_code == 2
     line = r.output.strip()

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from qmix_helpers import TINY, tiny_set_args
+from tiny import TINY, tiny_set_args
 from rlhab.cli.main import app
 from rlhab.errors import RlhabError
 from rlhab.sweep import load_sweep, parse_grid_item, parse_jobs, parse_seeds

@@ -17,7 +17,6 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-import rlhab.baseline.run as baseline_run
 from loopback_helpers import UnansweredPort, closed_port
 from rlhab.cli.main import app
 from rlhab.errors import RlhabError
@@ -40,8 +39,7 @@ def one_line_exit_2(result, *words: str) -> bool:
 
 
 @pytest.fixture()
-def shared(embedded_home, winds6, monkeypatch):
-    monkeypatch.setattr(baseline_run, "load_winds", lambda profile, store=None: winds6)
+def shared(shared_winds, embedded_home, monkeypatch):
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
     return embedded_home
 
@@ -207,3 +205,18 @@ def test_a_reference_grid_flies_both_controllers_beside_one_training_per_seed():
     spec = make_spec("six_agents.yaml", "0", "baseline,train", grid={"qmix.lr": [1e-3, 5e-4]})
     assert [t.run for t in spec.trials()] == ["baseline/six_agents-seed0", "train/six_agents-qmix.lr=0.001-seed0",
                                                "train/six_agents-qmix.lr=0.0005-seed0"]
+
+
+def test_algorithm_is_a_train_argument_in_the_folder_names_and_checked_before_any_work(tmp_path):
+    """`--grid algorithm=...` is no profile key: train trials get it as the job's argument (and
+    their evaluate trials the same folder names); the baseline trains nothing, so runs once."""
+    pytest.importorskip("benchmarl")  # mappo is checked as an algorithm whose extra is installed
+    spec = make_spec("six_agents.yaml", "0", "baseline,train,evaluate", grid={"algorithm": ["qmix", "mappo"]})
+    runs = [t.run for t in spec.trials()]
+    assert runs == ["baseline/six_agents-seed0", "train/six_agents-algorithm=qmix-seed0", "evaluate/six_agents-algorithm=qmix-seed0",
+                    "train/six_agents-algorithm=mappo-seed0", "evaluate/six_agents-algorithm=mappo-seed0"]  # fmt: skip
+    train = next(t for t in spec.trials() if t.run == "train/six_agents-algorithm=mappo-seed0")
+    assert spec.job_arguments(train) == {"algorithm": "mappo"} and "algorithm" not in spec.overrides(train)
+    result = sweep("--seeds", "0", "--grid", "algorithm=qmix,warp", out=tmp_path / "s")
+    assert one_line_exit_2(result, "--grid algorithm='warp'", "unknown (allowed: qmix, mappo, ippo"), result.output
+    assert not (tmp_path / "s").exists()

@@ -7,7 +7,6 @@ from typing import Optional
 
 import typer
 
-from rlhab.baseline import run_baseline
 from rlhab.cli.common import (
     ProfileOpt,
     SetOpt,
@@ -39,6 +38,8 @@ def register(app: typer.Typer) -> None:
         """Voronoi partition + Lloyd's relaxation waypoints with forecast-only altitude control (greedy or lookahead)."""
         from rich.progress import Progress
 
+        from rlhab.jobs.baseline import run_baseline  # the jobs package imports torch: not for `rlhab --help`
+
         sets = [*(set_ or []), *([f"baseline.controller={controller}"] if controller is not None else [])]
         prof = load_profile_cli(profile, sets)
         check_gif(animate)
@@ -53,7 +54,7 @@ def register(app: typer.Typer) -> None:
 
             try:
                 result = run_baseline(
-                    prof, episodes, seed, out, batch_size, grid_km,
+                    profile=prof, episodes=episodes, seed=seed, out_dir=out, batch_size=batch_size, grid_km=grid_km,
                     progress=lambda k: bar.advance(task, k), started=started,
                 )
             except KeyboardInterrupt:

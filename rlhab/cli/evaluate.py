@@ -30,7 +30,7 @@ def register(app: typer.Typer) -> None:
         """Score a trained policy on the same episodes and files as rlhab baseline (episodes.csv, JSON, trajectories.nc)."""
         from rich.progress import Progress
 
-        from rlhab.marl.evaluate import evaluate_run
+        from rlhab.jobs.evaluate import run_evaluate  # imports torch: not for `rlhab --help`
 
         check_gif(animate)
         overrides = dict(parse_override(item) for item in set_ or [])
@@ -42,7 +42,8 @@ def register(app: typer.Typer) -> None:
                     bar.update(task, total=episodes * _steps(run, overrides))
                 bar.advance(task, k)
 
-            result = evaluate_run(run, checkpoint, episodes, seed, out, batch_size, grid_km, device, progress, overrides=overrides)
+            result = run_evaluate(train_dir=run, checkpoint=checkpoint, episodes=episodes, seed=seed, out_dir=out, batch_size=batch_size,
+                              grid_km=grid_km, device=device, progress=progress, overrides=overrides)  # fmt: skip
         console.print(f"evaluate: {run} ({checkpoint}), {episodes} episodes of seed {result.rows[0]['seed']}", highlight=False)
         print_summary(result.summary)
         console.print(f"{result.wall_s:.1f} s; run written to {result.run_dir}", highlight=False)

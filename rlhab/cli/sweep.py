@@ -18,7 +18,7 @@ def register(app: typer.Typer) -> None:
         seeds: str = typer.Option(..., "--seeds", help="seeds, e.g. 0-4 or 0,2,5"),
         jobs: str = typer.Option("baseline,train,evaluate", "--jobs", help="comma-separated: baseline, train, evaluate (evaluate needs train)"),
         set_: Optional[list[str]] = SetOpt,
-        grid: Optional[list[str]] = typer.Option(None, "--grid", help="a profile key and its values, e.g. --grid agents=4,6,11 (repeatable: the product)"),
+        grid: Optional[list[str]] = typer.Option(None, "--grid", help="a profile key and its values, e.g. --grid agents=4,6,11, or the training algorithm, e.g. --grid algorithm=qmix,mappo (repeatable: the product)"),
         episodes: int = typer.Option(100, "--episodes", "-n", help="episodes 0..n-1 of each seed for baseline and evaluate"),
         steps: Optional[int] = typer.Option(None, "--steps", help="training steps (default: the profile's qmix.total_steps)"),
         workers: Optional[int] = typer.Option(None, "--workers", help="CPUs of the local Ray instance (default: all cores)"),

@@ -22,20 +22,31 @@ def register(app: typer.Typer) -> None:
         resume: Optional[Path] = typer.Option(None, "--resume", help="continue the run in this folder from its last checkpoint"),
         device: str = typer.Option("cpu", "--device", help="cpu or cuda"),
         threads: Optional[int] = typer.Option(None, "--threads", help="torch CPU threads (default: 1, which never oversubscribes shared cores)"),
-        algorithm: str = typer.Option("qmix", "--algorithm", help="qmix (rlhab's own) or a BenchMARL algorithm: mappo, ippo, masac, isac, "
-                                      "qmix-benchmarl, vdn-benchmarl, iql-benchmarl (needs the benchmarl extra; --set benchmarl.SECTION.KEY=VALUE)"),
+        algorithm: Optional[str] = typer.Option(None, "--algorithm", help="qmix (rlhab's own, the default) or a BenchMARL algorithm: mappo, ippo, "
+                                                "masac, isac, qmix-benchmarl, vdn-benchmarl, iql-benchmarl (needs the benchmarl extra; "
+                                                "--set benchmarl.SECTION.KEY=VALUE); with --resume, the run's own"),
     ) -> None:
         """Train QMIX (centralised training, decentralised execution); Ctrl-C saves and stops, --resume continues."""
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
+        from rlhab.cli.train_benchmarl import train_benchmarl_cli
+        from rlhab.integrations import BENCHMARL_ALGORITHMS
+        from rlhab.jobs.train import ALGORITHMS, DEFAULT_ALGORITHM, check_algorithm, run_algorithm
+        from rlhab.jobs.train import run_train  # imports torch: not for `rlhab --help`
+
         bm_sets = [s for s in set_ or [] if s.partition("=")[0].strip().startswith("benchmarl.")]
-        from rlhab.cli.train_benchmarl import is_benchmarl_run, train_benchmarl_cli
-
-        if algorithm != "qmix" or bm_sets or (resume is not None and is_benchmarl_run(resume)):
-
-            return train_benchmarl_cli(algorithm, profile, set_ or [], bm_sets, steps, seed, out, resume, device, threads)
-        from rlhab.marl.run import train_run  # imports torch: not for `rlhab --help`
-
+        if resume is not None:
+            ran = ALGORITHMS[run_algorithm(resume)]
+            if (algorithm is not None and algorithm != ran.name) or (ran.takes_settings and (profile is not None or set_ or out is not None)):
+                fail(f"--resume: the run's own algorithm ({ran.name}), profile, settings and folder are used; "
+                     "leave out --algorithm, --profile, --set and --out")  # fmt: skip
+            algo = ran
+        else:
+            algo = check_algorithm(DEFAULT_ALGORITHM if algorithm is None else algorithm)
+            if bm_sets and not algo.takes_settings:
+                fail(f"--set {bm_sets[0].partition('=')[0]}: BenchMARL settings are for a BenchMARL algorithm (--algorithm {BENCHMARL_ALGORITHMS[0]}, ...)")
+        if algo.takes_settings:
+            return train_benchmarl_cli(algo.name, profile, set_ or [], bm_sets, steps, seed, out, resume, device, threads)
         if resume is not None and (profile is not None or set_ or out is not None):
             fail("--resume: the run's own profile and folder are used; leave out --profile, --set and --out")
         prof = None if resume is not None else load_profile_cli(profile, set_)
@@ -63,17 +74,18 @@ def register(app: typer.Typer) -> None:
 
             run_dir: list[Path] = []
             try:
-                result = train_run(prof, steps=steps, seed=seed, out=out, resume=resume, device=device, threads=threads, progress=progress,
-                                   started=run_dir.append)  # fmt: skip
+                result = run_train(profile=prof, steps=steps, seed=seed, out_dir=out, resume=resume, device=device, threads=threads,
+                                   progress=progress, started=run_dir.append)  # fmt: skip
             except KeyboardInterrupt:
                 if run_dir:
                     err_console.print(f"checkpoint saved; continue with rlhab train --resume {run_dir[0]}", highlight=False)
                 raise
+        meta = result.meta
         console.print(
-            f"trained {result['env_steps']:,} environment steps ({result['episodes']} episodes, {result['updates']:,} updates, "
-            f"{result['updates_per_env_step']:g} updates per env step) in {result['wall_s']:,.0f} s; "
-            f"replay {result['bytes_per_transition']} bytes per transition"
-            + (f"; peak memory {result['peak_rss_mb']:,.0f} MiB" if result.get("peak_rss_mb") is not None else ""),
+            f"trained {result.env_steps:,} environment steps ({result.episodes} episodes, {meta['updates']:,} updates, "
+            f"{meta['updates_per_env_step']:g} updates per env step) in {result.wall_s:,.0f} s; "
+            f"replay {meta['bytes_per_transition']} bytes per transition"
+            + (f"; peak memory {meta['peak_rss_mb']:,.0f} MiB" if meta.get("peak_rss_mb") is not None else ""),
             highlight=False,
         )
-        console.print(f"run written to {result['run_dir']}", highlight=False)
+        console.print(f"run written to {result.run_dir}", highlight=False)

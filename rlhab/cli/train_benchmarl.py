@@ -1,32 +1,20 @@
-"""`rlhab train --algorithm mappo` (or another BenchMARL algorithm): checks, then `rlhab.integrations.benchmarl_run`."""
+"""`rlhab train --algorithm mappo` (or another BenchMARL algorithm): its settings checked, then the train job."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from rlhab.cli.common import console, err_console, fail, load_profile_cli
-from rlhab.integrations import BENCHMARL_ALGORITHMS
-from rlhab.errors import RlhabError
+from rlhab.cli.common import console, err_console, load_profile_cli
 from rlhab.profile import parse_override
-from rlhab.runs import read_meta
 
 
 def train_benchmarl_cli(algorithm: str, profile: str | None, sets: list[str], bm_sets: list[str], steps, seed, out: Path | None,
                         resume: Path | None, device: str, threads) -> None:  # fmt: skip
-    """Refuse bad input in one line (exit 2) before any work, then train and say where the run is."""
-    if algorithm not in ("qmix", *BENCHMARL_ALGORITHMS):
-        fail(f"--algorithm {algorithm}: unknown (allowed: qmix, {', '.join(BENCHMARL_ALGORITHMS)})")
-    if resume is not None:
-        ran = is_benchmarl_run(resume)
-        if algorithm not in ("qmix", ran) or profile is not None or sets or out is not None:
-            fail(f"--resume: the run's own algorithm ({ran}), profile, settings and folder are used; leave out --algorithm, --profile, --set and --out")
-        algorithm = ran
-    elif algorithm == "qmix":
-        fail(f"--set {bm_sets[0].partition('=')[0]}: BenchMARL settings are for a BenchMARL algorithm (--algorithm {BENCHMARL_ALGORITHMS[0]}, ...)")
-    try:
-        from rlhab.integrations.benchmarl_run import parse_settings, train_benchmarl
-    except ImportError:
-        fail(f"--algorithm {algorithm}: needs the benchmarl extra (pip install 'rlhab[benchmarl]')")
+    """Refuse bad settings in one line (exit 2) before any work, then train and say where the run is.
+    The algorithm and the --resume combination are the caller's to check (`rlhab.cli.train`)."""
+    from rlhab.integrations.benchmarl_run import parse_settings  # the extra: the caller checked it is installed
+    from rlhab.jobs.train import run_train
+
     settings = dict(parse_override(s) for s in bm_sets)
     prof = None
     if resume is None:
@@ -37,17 +25,8 @@ def train_benchmarl_cli(algorithm: str, profile: str | None, sets: list[str], bm
         if d["event"] == "eval":
             err_console.print(f"eval @ {d['env_steps']:,} steps: reward {d['episode_reward']:,.0f}, group TWR {d['group_twr']:.3f}", highlight=False)
 
-    result = train_benchmarl(prof, algorithm, settings=settings, steps=steps, seed=seed, out=out, resume=resume, device=device, threads=threads,
-                             progress=progress)  # fmt: skip
-    console.print(f"{algorithm}: trained {result['env_steps']:,} environment steps ({result['episodes']} episodes) in {result['wall_s']:,.0f} s",
+    result = run_train(profile=prof, algorithm=algorithm, settings=settings, steps=steps, seed=seed, out_dir=out, resume=resume, device=device,
+                   threads=threads, progress=progress)  # fmt: skip
+    console.print(f"{algorithm}: trained {result.env_steps:,} environment steps ({result.episodes} episodes) in {result.wall_s:,.0f} s",
                   highlight=False)  # fmt: skip
-    console.print(f"run written to {result['run_dir']}", highlight=False)
-
-
-def is_benchmarl_run(run_dir: Path) -> str | None:
-    """The BenchMARL algorithm a training run folder names (None: QMIX's, or no readable run.json)."""
-    try:
-        meta = read_meta(Path(run_dir))
-    except RlhabError:
-        return None
-    return meta.get("algorithm") if meta.get("algorithm") in BENCHMARL_ALGORITHMS else None
+    console.print(f"run written to {result.run_dir}", highlight=False)

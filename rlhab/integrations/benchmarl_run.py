@@ -242,11 +242,14 @@ def _save(path: Path, sd: dict) -> None:
         raise StoreError(f"{path}: cannot be written (the write failed: is the disk full or read-only?)") from None
 
 
-def train_benchmarl(profile: Profile | str | None, algorithm: str, *, settings: dict[str, str] | None = None, steps: int | None = None,
-                    seed: int | None = None, out: Path | None = None, resume: Path | None = None, device: str = "cpu",
-                    threads: int | None = None, store: Store | None = None, progress: Callable[[dict], None] | None = None) -> dict:  # fmt: skip
-    """Train a BenchMARL algorithm on the profile's task into a run folder (new, `out`, or
-    `resume`d from its latest BenchMARL checkpoint, to the new total `steps`); returns run.json's fields."""
+def train_benchmarl(*, profile: Profile | str | None = None, algorithm: str, settings: dict[str, str] | None = None, steps: int | None = None,
+                    seed: int | None = None, out_dir: Path | None = None, resume: Path | None = None, device: str = "cpu",
+                    threads: int | None = None, store: Store | None = None, progress: Callable[[dict], None] | None = None,
+                    started: Callable[[Path], None] | None = None, winds=None) -> dict:  # fmt: skip
+    """Train a BenchMARL algorithm on the profile's task into a run folder (new, `out_dir`, or
+    `resume`d from its latest BenchMARL checkpoint, to the new total `steps`); returns run.json's
+    fields and run_dir. `winds` (loaded for the profile) saves loading them again; `started(run_dir)`
+    is called once the folder is set up."""
     if steps is not None:
         check_int("steps", steps, 1, STEPS_MAX)
     if threads is not None:
@@ -263,19 +266,22 @@ def train_benchmarl(profile: Profile | str | None, algorithm: str, *, settings: 
         profile = load_profile(profile)
         seed = check_seed(profile.seed if seed is None else seed)
         steps, meta, restore = steps or profile.qmix.total_steps, None, None
-        out = check_out_dir(out, "out")
-        build_configs(algorithm, profile, parsed, steps, Path(out or "."), device, _decisions(profile))  # its refusals, before the winds
+        out_dir = check_out_dir(out_dir, "out_dir")
+        build_configs(algorithm, profile, parsed, steps, Path(out_dir or "."), device, _decisions(profile))  # its refusals, before the winds
         command = {"profile_sha256": profile_digest(profile), "seed": seed, "device": device, "algorithm": algorithm}
-        check_claim(out, TRAIN_KIND, command, "out")
-        run_dir = out if out is not None else store.new_run_dir("train", Path(profile.name).stem)
+        check_claim(out_dir, TRAIN_KIND, command, "out_dir")
+        run_dir = out_dir if out_dir is not None else store.new_run_dir("train", Path(profile.name).stem)
     set_torch_threads(threads)
-    winds = load_winds(profile, store)
-    with owned_folder(run_dir, TRAIN_KIND, command, "resume" if resume is not None else "out"):
+    if winds is None:
+        winds = load_winds(profile, store)
+    with owned_folder(run_dir, TRAIN_KIND, command, "resume" if resume is not None else "out_dir"):
         if resume is None:
             try:
                 create_train_folder(run_dir, profile)
             except StoreError as err:
-                raise StoreError(f"out {err}", param="out") from None
+                raise StoreError(f"out_dir {err}", param="out_dir") from None
+        if started is not None:
+            started(run_dir)
         return _go(run_dir, profile, algorithm, parsed, seed, steps, device, winds, progress, meta, restore)
 
 

@@ -5,8 +5,8 @@
     actions = policy.act(observations)        # one dict in, one dict out, greedy
 
 `rlhab.marl.qmix` is the algorithm in one file, `rlhab.marl.generic` its entry point for any
-PettingZoo env; `rlhab.marl.run` trains and evaluates on rlhab's own batched simulator (what
-`rlhab train` and `rlhab evaluate` call).
+PettingZoo env; the jobs (`rlhab.jobs`, what `rlhab train` and `rlhab evaluate` call) train and
+evaluate on rlhab's own batched simulator.
 """
 
 from rlhab.marl.generic import train_qmix

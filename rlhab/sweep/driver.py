@@ -19,8 +19,9 @@ from rlhab.profile import check_int
 from rlhab.runs import check_out_dir, owned_folder
 from rlhab.store import Store
 from rlhab.sweep.address import resolve_address
-from rlhab.sweep.execute import Outcome, Task, execute_inline, execute_ray, ray_available
-from rlhab.sweep.spec import JOBS, SweepSpec, make_spec
+from rlhab.sweep.execute import Outcome, execute_inline, execute_ray, ray_available
+from rlhab.sweep.jobs import Task
+from rlhab.sweep.spec import JOBS, NEEDS, SweepSpec, make_spec
 from rlhab.sweep.state import AttemptWatch, SweepState, TrialState, count_attempts, open_sweep
 
 MAX_WORKERS = 4096
@@ -108,7 +109,7 @@ def _run(state: SweepState, spec: SweepSpec, store: Store, inline: bool, address
             progress(SweepEvent(event, trial, state))
 
     def started(task: Task) -> None:
-        trial = by_id[task["id"]]
+        trial = by_id[task.id]
         state.update(trial, status="running", attempts=count_attempts(state.attempts_file(trial)) + 1)
         emit("start", trial)
 
@@ -124,8 +125,8 @@ def _run(state: SweepState, spec: SweepSpec, store: Store, inline: bool, address
 
     def ended(task: Task, outcome: Outcome) -> None:
         poll()
-        trial = by_id[task["id"]]
-        after = by_id.get(task["after"] or "")
+        trial = by_id[task.id]
+        after = by_id.get(task.after or "")
         error = outcome["error"] if outcome["status"] == "failed" else None
         if outcome["status"] == "failed" and after is not None and after.status == "failed":
             error = "its train trial failed"
@@ -146,13 +147,14 @@ def _tasks(state: SweepState, todo: list[TrialState], spec: SweepSpec, store: St
     tasks = []
     for t in todo:
         trial = t.trial
-        tasks.append({
-            "id": t.run, "job": t.job, "profile": t.profile, "overrides": spec.overrides(trial), "seed": t.seed,
-            "episodes": spec.episodes, "steps": spec.steps, "run_dir": str(state.path(t)),
-            "train_dir": str(state.dir / trial.train_run) if t.job == "evaluate" else None,
-            "after": trial.train_run if t.job == "evaluate" and trial.train_run in runs else None,
-            "store": str(store.root.resolve()), "attempts_file": str(state.attempts_file(t)),
-        })  # fmt: skip
+        flies = NEEDS.get(t.job) is not None  # an evaluate: it flies its train trial's run
+        tasks.append(Task(
+            id=t.run, job=t.job, profile=t.profile, overrides=spec.overrides(trial), seed=t.seed, episodes=spec.episodes, steps=spec.steps,
+            run_dir=str(state.path(t)), store=str(store.root.resolve()), attempts_file=str(state.attempts_file(t)),
+            train_dir=str(state.dir / trial.train_run) if flies else None,
+            after=trial.train_run if flies and trial.train_run in runs else None,
+            **spec.job_arguments(trial),
+        ))  # fmt: skip
     return tasks
 
 

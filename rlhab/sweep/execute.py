@@ -19,7 +19,7 @@ from typing import Any, Callable, Iterator
 
 from rlhab.errors import RlhabError
 from rlhab.store import Store, make_dir
-from rlhab.sweep.jobs import run_job
+from rlhab.sweep.jobs import Task, run_job
 from rlhab.sweep.state import mark_attempt
 
 ONE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
@@ -29,7 +29,6 @@ JOIN_TIMEOUT_ENV = {"RAY_gcs_rpc_server_reconnect_timeout_s": "20", "RAY_gcs_ser
 # not exceed ~107 bytes: a store deeper than this keeps Ray's temp folder in the system's instead
 _RAY_TEMP_MAX_CHARS = 40
 
-Task = dict[str, Any]  # one trial's arguments, as plain data that pickles to a Ray worker
 Outcome = dict[str, Any]  # {"status": "done" | "failed", "error": one line or None, "wall_s"}
 
 
@@ -47,14 +46,13 @@ def one_torch_thread() -> Iterator[None]:
 
 def run_trial(task: Task, train_outcome: Outcome | None = None) -> Outcome:
     """Run one trial here; `train_outcome` (an evaluate trial's train trial) gates it."""
-    mark_attempt(Path(task["attempts_file"]))
+    mark_attempt(Path(task.attempts_file))
     if train_outcome is not None and train_outcome["status"] != "done":
         return {"status": "failed", "error": "its train trial failed", "wall_s": 0.0}
     t0 = time.perf_counter()
     try:
         with one_torch_thread():
-            run_job(task["job"], task["profile"], task["overrides"], task["seed"], task["episodes"], task["steps"],
-                    Path(task["run_dir"]), task["train_dir"] and Path(task["train_dir"]), Store(Path(task["store"])))  # fmt: skip
+            run_job(task)
     except RlhabError as err:
         return {"status": "failed", "error": _one_line(str(err)), "wall_s": time.perf_counter() - t0}
     return {"status": "done", "error": None, "wall_s": time.perf_counter() - t0}
@@ -71,10 +69,10 @@ def execute_inline(tasks: list[Task], started: Callable[[Task], None], ended: Ca
     for task in tasks:
         started(task)
         try:
-            outcome = run_trial(task, outcomes.get(task["after"]) if task["after"] else None)
+            outcome = run_trial(task, outcomes.get(task.after) if task.after else None)
         except Exception as err:  # a bug: recorded like any failure, the rest goes on
             outcome = {"status": "failed", "error": _one_line(f"{type(err).__name__}: {err}"), "wall_s": 0.0}
-        outcomes[task["id"]] = outcome
+        outcomes[task.id] = outcome
         ended(task, outcome)
 
 
@@ -167,9 +165,9 @@ def execute_ray(tasks: list[Task], address: str | None, workers: int, retries: i
     try:
         remote = ray.remote(run_trial).options(num_cpus=1, max_retries=retries, retry_exceptions=False)
         refs: dict[str, Any] = {}
-        for task in sorted(tasks, key=lambda t: t["after"] is not None):  # trains and baselines first
-            refs[task["id"]] = remote.remote(task, refs.get(task["after"])) if task["after"] in refs else remote.remote(task)
-        by_id = {t["id"]: t for t in tasks}
+        for task in sorted(tasks, key=lambda t: t.after is not None):  # trains and baselines first
+            refs[task.id] = remote.remote(task, refs.get(task.after)) if task.after in refs else remote.remote(task)
+        by_id = {t.id: t for t in tasks}
         by_ref = {ref: by_id[tid] for tid, ref in refs.items()}
         pending = list(by_ref)
         while pending:

@@ -3,7 +3,8 @@
 A trial is one (profile, grid point, seed, job). Its run folder, relative to the sweep's folder,
 is ``<job>/<profile>[-<key>=<value>...]-seed<S>`` with the grid keys that job reads, so the same
 arguments always name the same folders and an evaluate trial finds its train trial's folder under
-``train/``.
+``train/``. A grid key is a profile key, or one of JOB_ARGUMENTS (``algorithm``: the train job's
+argument, which its evaluate trial inherits from the run it flies).
 """
 
 from __future__ import annotations
@@ -19,17 +20,23 @@ from typing import Any, Mapping, Sequence
 import yaml
 
 from rlhab.errors import RlhabError, shown
+from rlhab.jobs import JOBS as JOB_FUNCTIONS
+from rlhab.jobs import check_algorithm
 from rlhab.profile import MAX_EPISODES, STEPS_MAX, check_int, check_seed, load_profile, read_yaml
 
-JOBS = ("baseline", "train", "evaluate")
+JOBS = tuple(JOB_FUNCTIONS)  # baseline, train, evaluate: the order a grid point's trials run in
+NEEDS = {"evaluate": "train"}  # a job that flies what another job of the sweep made
+# grid keys that are job arguments, not profile keys, each with its check (before any work)
+JOB_ARGUMENTS = {"algorithm": check_algorithm}
 MAX_SEEDS = 10_000
 MAX_TRIALS = 10_000  # one sweep's trials (profiles x grid points x seeds x jobs), checked before any work
 MAX_LABEL_BYTES = 200  # a trial's run-folder name (file systems allow 255)
 _UNSAFE = re.compile(r"[^A-Za-z0-9._=-]+")
 # profile keys a job never reads: the baseline trains nothing and flies no observation layout (it
 # reads observation.levels); a training and its evaluation fly the policy, not the baseline's
-# controller (they do read baseline.lloyd_iterations, the waypoint observation's)
-JOB_IGNORES = {"baseline": ("qmix", "observation.kind"), "train": ("baseline.controller", "baseline.lookahead"),
+# controller (they do read baseline.lloyd_iterations, the waypoint observation's); the baseline
+# trains with no algorithm
+JOB_IGNORES = {"baseline": ("qmix", "observation.kind", "algorithm"), "train": ("baseline.controller", "baseline.lookahead"),
                "evaluate": ("baseline.controller", "baseline.lookahead")}  # fmt: skip
 
 
@@ -65,8 +72,9 @@ def parse_jobs(text: str | Sequence[str]) -> tuple[str, ...]:
     bad = [j for j in items if j not in JOBS]
     if not items or bad:
         raise RlhabError(f"jobs {','.join(items) or text!r}: allowed are {', '.join(JOBS)} (comma-separated)")
-    if "evaluate" in items and "train" not in items:
-        raise RlhabError("jobs: evaluate flies the sweep's own trained policies, so it needs train too")
+    for job, needed in NEEDS.items():
+        if job in items and needed not in items:
+            raise RlhabError(f"jobs: {job} flies the sweep's own trained policies, so it needs {needed} too")
     return tuple(j for j in JOBS if j in items)
 
 
@@ -141,8 +149,13 @@ class SweepSpec:
         return list(unique.values())  # each trial once, in order (check_runs catches two sharing a folder)
 
     def overrides(self, trial: Trial) -> dict[str, Any]:
-        """What a trial's profile is loaded with: the sweep's sets, then its grid point."""
-        return {**self.sets, **trial.overrides}
+        """What a trial's profile is loaded with: the sweep's sets, then its grid point's profile keys."""
+        return {k: v for k, v in {**self.sets, **trial.overrides}.items() if k not in JOB_ARGUMENTS}
+
+    @staticmethod
+    def job_arguments(trial: Trial) -> dict[str, Any]:
+        """The trial's grid values that are job arguments (JOB_ARGUMENTS), e.g. {"algorithm": "mappo"}."""
+        return {k: v for k, v in trial.overrides.items() if k in JOB_ARGUMENTS}
 
 
 def make_spec(
@@ -183,7 +196,7 @@ def make_spec(
         for key, values in grid.items():
             for value in values:  # an unknown key or a bad value too
                 try:
-                    load_profile(base, {key: value})
+                    JOB_ARGUMENTS[key](value) if key in JOB_ARGUMENTS else load_profile(base, {key: value})
                 except RlhabError as err:
                     raise RlhabError(f"grid {shown(key, quote=False)}={shown(value, 40)}: {err}", param="grid") from None
     spec = SweepSpec(profiles, seeds, jobs, sets, grid, int(episodes), None if steps is None else int(steps))

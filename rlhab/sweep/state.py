@@ -121,7 +121,13 @@ def finished(job: str, run_dir: Path, seed: int, episodes: int) -> bool:
         return False
     if meta.get("kind") != job or meta.get("seed") != seed:
         return False
-    return meta.get("status") == "finished" if job == "train" else meta.get("episodes") == episodes
+    return FINISHED[job](meta, episodes)
+
+
+# what says a job's run is whole: an episode run holds the sweep's episodes, a training says it finished
+FINISHED = {"baseline": lambda meta, episodes: meta.get("episodes") == episodes,
+            "train": lambda meta, episodes: meta.get("status") == "finished",
+            "evaluate": lambda meta, episodes: meta.get("episodes") == episodes}  # fmt: skip
 
 
 def _read_spec_file(sweep_dir: Path) -> dict[str, Any]:

@@ -1,4 +1,4 @@
-"""`rlhab baseline` as a library call: fly the Voronoi/Lloyd baseline, score it, write the run."""
+"""The baseline job (`rlhab baseline`): fly the Voronoi/Lloyd baseline, score it, write the run."""
 
 from __future__ import annotations
 
@@ -18,6 +18,8 @@ from rlhab.winds import load_winds
 
 @dataclass(frozen=True)
 class BaselineResult:
+    """A finished baseline run: its folder, per-episode metric rows and their summary."""
+
     run_dir: Path
     rows: list[dict]
     summary: dict[str, dict[str, float]]  # metric -> mean, std, median, min, max
@@ -25,6 +27,7 @@ class BaselineResult:
 
 
 def run_baseline(
+    *,
     profile,
     episodes: int,
     seed: int | None = None,

@@ -1,4 +1,4 @@
-"""`rlhab evaluate` as a library call: a trained policy flown over the baseline's episodes.
+"""The evaluate job (`rlhab evaluate`): a trained policy flown over the baseline's episodes.
 
 Each balloon acts on its own local observation only (decentralised execution: the agent network
 and the balloon's one-hot id, no mixer, no global state). Episodes are flown by `rlhab.rollout`
@@ -30,13 +30,16 @@ from rlhab.winds import load_winds
 
 @dataclass(frozen=True)
 class EvaluateResult:
+    """A finished evaluation run: its folder, per-episode metric rows and their summary."""
+
     run_dir: Path
     rows: list[dict]
     summary: dict[str, dict[str, float]]
     wall_s: float
 
 
-def evaluate_run(
+def run_evaluate(
+    *,
     train_dir: Path,
     checkpoint: str = "best",
     episodes: int = 100,
@@ -48,11 +51,13 @@ def evaluate_run(
     progress: Callable[[int], None] | None = None,
     store: Store | None = None,
     overrides: dict | None = None,
+    winds=None,
 ) -> EvaluateResult:
     """Episodes 0..episodes-1 of `seed` (default: the profile's) flown by a trained policy.
 
     `overrides` change the run's profile for this evaluation (dotted keys, e.g. {"agents": 11}):
-    a set policy flies any team size; an mlp policy only the one it was trained with."""
+    a set policy flies any team size; an mlp policy only the one it was trained with. `winds` (a
+    loaded `WindPair` for the evaluated profile) saves loading them again."""
     train_dir = Path(train_dir).expanduser()
     if checkpoint not in CHECKPOINTS:
         raise RlhabError(f"checkpoint {checkpoint}: not allowed (allowed: {', '.join(CHECKPOINTS)})", param="checkpoint")
@@ -79,7 +84,8 @@ def evaluate_run(
                "grid_km": float(grid_km), "device": device}  # fmt: skip
     check_claim(out_dir, "evaluate", command, "out_dir")  # refused before the winds are read
     store = store or Store.default()
-    winds = load_winds(profile, store)
+    if winds is None:
+        winds = load_winds(profile, store)
     run_dir = out_dir if out_dir is not None else store.new_run_dir("evaluate", Path(profile.name).stem)
     with owned_folder(run_dir, "evaluate", command, "out_dir"):
         t0 = time.perf_counter()

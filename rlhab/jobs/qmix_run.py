@@ -1,4 +1,4 @@
-"""`rlhab train` as a library call: QMIX on rlhab's own task into a training run folder.
+"""rlhab's own QMIX as the train job's algorithm `qmix` (`rlhab.jobs.train`): a training run folder.
 
 The folder's files (run.json, metrics.csv, checkpoint paths, profile.yaml) are `rlhab.runs.train`'s;
 this module drives the training and writes the checkpoints' contents and the TensorBoard events.
@@ -65,12 +65,12 @@ class _Curves:
         self.tb.close()
 
 
-def train_run(
-    profile: Profile | str | None = None,
+def run_qmix(
     *,
+    profile: Profile | str | None = None,
     steps: int | None = None,
     seed: int | None = None,
-    out: Path | None = None,
+    out_dir: Path | None = None,
     resume: Path | None = None,
     device: str = "cpu",
     threads: int | None = None,
@@ -79,7 +79,7 @@ def train_run(
     winds=None,
     started: Callable[[Path], None] | None = None,
 ) -> dict:
-    """Train QMIX on the profile's task into a run folder (new, `out`, or `resume`d); returns a summary.
+    """Train QMIX on the profile's task into a run folder (new, `out_dir`, or `resume`d); returns run.json's fields and run_dir.
 
     The Ctrl-C of a user writes last.pt and re-raises KeyboardInterrupt after the folder is whole.
     `winds` (a loaded `WindPair` for the profile) saves loading them again; `started(run_dir)` is
@@ -98,14 +98,14 @@ def train_run(
     if resume is not None:
         run_dir, command = check_out_dir(resume, "resume"), None
     else:
-        out = check_out_dir(out, "out")
+        out_dir = check_out_dir(out_dir, "out_dir")
         profile = load_profile(profile)
         cfg = QMIXConfig.from_profile(profile, seed=seed, device=device, total_steps=steps)
         command = {"profile_sha256": profile_digest(profile), "seed": cfg.seed, "device": device}
-        check_claim(out, TRAIN_KIND, command, "out")  # refused before the winds are read
+        check_claim(out_dir, TRAIN_KIND, command, "out_dir")  # refused before the winds are read
         winds = winds if winds is not None else load_winds(profile, store)  # a wind error leaves no folder behind
-        run_dir = out if out is not None else store.new_run_dir("train", Path(profile.name).stem)
-    with owned_folder(run_dir, TRAIN_KIND, command, "resume" if resume is not None else "out"):
+        run_dir = out_dir if out_dir is not None else store.new_run_dir("train", Path(profile.name).stem)
+    with owned_folder(run_dir, TRAIN_KIND, command, "resume" if resume is not None else "out_dir"):
         if resume is not None:
             profile, cfg, ckpt, meta_prev = _reopen(run_dir, seed, steps, device)
             winds = winds if winds is not None else load_winds(profile, store)
@@ -114,7 +114,7 @@ def train_run(
             try:
                 create_train_folder(run_dir, profile)
             except StoreError as err:
-                raise StoreError(f"out {err} (continue it with resume={run_dir})", param="out") from None
+                raise StoreError(f"out_dir {err} (continue it with resume={run_dir})", param="out_dir") from None
         return _train(run_dir, profile, cfg, ckpt, meta_prev, winds, progress, started, resumed=resume is not None)
 
 
