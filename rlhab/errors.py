@@ -10,7 +10,8 @@ class RlhabError(Exception):
 
     A message about one argument starts with the parameter's name (``episodes 0: must be at
     least 1``) and `param` names it, so a front end can say it its own way: the CLI shows the
-    flag (``--episodes 0: ...``).
+    flag (``--episodes 0: ...``). `param` is the one thing a front end rewrites; the rest of the
+    line, other parameters it mentions included, reads the same to every caller.
     """
 
     def __init__(self, message: str, *, param: str | None = None):

@@ -163,11 +163,14 @@ def test_library_parameters_are_shown_as_the_commands_flags():
     def cmd(episodes: int = typer.Option(1, "--episodes", "-n"), out: str = typer.Option(None, "--out"),
             resume: str = typer.Option(None, "--resume"), steps: int = typer.Option(None, "--steps")) -> None: ...  # fmt: skip
 
-    flags = command_flags(cmd)
+    assert command_flags(cmd) == {"episodes": "--episodes", "out": "--out", "resume": "--resume", "steps": "--steps"}
+    flags = command_flags(cmd, {"out_dir": "out"})  # the command's own mapping of a library name to its option
     assert flags == {"episodes": "--episodes", "out": "--out", "resume": "--resume", "steps": "--steps", "out_dir": "--out"}
     assert flag_message(RlhabError("episodes 0: must be at least 1", param="episodes"), flags) == "--episodes 0: must be at least 1"
     assert flag_message(RlhabError("out_dir x: not a folder", param="out_dir"), flags) == "--out x: not a folder"  # an alias
-    assert flag_message(RlhabError("out r: has a run (continue it with resume=r)", param="out"), flags) == "--out r: has a run (continue it with --resume r)"
+    # only `param` is the command's to write: the rest of the line is the library's, and an error without one is left alone
+    assert flag_message(RlhabError("out r: has a run (resume r)", param="out"), flags) == "--out r: has a run (resume r)"
+    assert flag_message(RlhabError("episodes 0: must be at least 1"), flags) == "episodes 0: must be at least 1"
     assert flag_message(RlhabError("steps: too many", param="steps"), flags) == "--steps: too many"
     assert flag_message(RlhabError("too many", param="steps"), flags) == "--steps: too many"
     # a parameter this command has no flag for, and a profile key that ends like one, stay as they are

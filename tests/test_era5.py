@@ -116,15 +116,15 @@ def test_dry_run_prints_the_requests_and_size_without_credentials_or_network(tmp
 
 
 def test_library_errors_name_parameters_and_the_cli_shows_flags(tmp_path, monkeypatch):
-    from rlhab.cli.common import PARAM_ALIASES, flag_message
+    from rlhab.cli.common import flag_message
 
-    flags = {"month": "--month", "hours": "--hours", "levels": "--levels", "max_fields": "--max-fields"}
-    flags["levels_hpa"] = flags[PARAM_ALIASES["levels_hpa"]]
-    assert flag_message(RlhabError("month 13: must be 1-12"), flags) == "--month 13: must be 1-12"
-    assert flag_message(RlhabError("max_fields 5: ask for fewer `hours` or `levels_hpa`, or raise `max_fields`"), flags) == (
-        "--max-fields 5: ask for fewer --hours or --levels, or raise --max-fields"
-    )
-    assert flag_message(RlhabError("region 'x': unknown, `nothing` here"), flags) == "region 'x': unknown, `nothing` here"
+    flags = {"month": "--month", "hours": "--hours", "levels": "--levels", "max_fields": "--max-fields", "levels_hpa": "--levels"}
+    assert flag_message(RlhabError("month 13: must be 1-12", param="month"), flags) == "--month 13: must be 1-12"
+    assert flag_message(RlhabError("levels_hpa 5: too few", param="levels_hpa"), flags) == "--levels 5: too few"
+    assert flag_message(RlhabError("region 'x': unknown", param="region"), flags) == "region 'x': unknown"
+    with pytest.raises(RlhabError) as err:
+        era5.plan_era5("sw-us", 13, [2023])
+    assert err.value.param == "month" and str(err.value).startswith("month 13")
     monkeypatch.setenv("RLHAB_HOME", str(tmp_path / "rlhab"))
     with pytest.raises(RlhabError, match="^years 1900: ERA5 starts in 1940"):
         era5.plan_era5("sw-us", 7, [1900])
@@ -285,7 +285,7 @@ def test_a_request_refused_even_at_one_day_of_one_variable_is_one_line_saying_wh
     cds.max_fields = 20  # one day of one variable is 7 levels x 4 hours = 28 fields
     line = one_error_line(cli())
     assert "refused" in line and "cost limits exceeded" in line and "one day of one variable (28 fields)" in line
-    assert "--hours" in line and "--levels" in line
+    assert "ask for fewer hours or pressure levels" in line
     assert not Store(tmp_path / "rlhab").has_dataset("era5-sw-us-2023-07")
     assert cds.executions == [] and min(cds.refused) == 28
 

@@ -23,7 +23,7 @@ from rlhab.cli.common import (
 
 def register(app: typer.Typer) -> None:
     @app.command()
-    @guarded
+    @guarded(params={"out_dir": "out", "override": "set_"})  # the job's names that are not the flags'
     def baseline(
         profile: str = ProfileOpt,
         set_: Optional[list[str]] = SetOpt,

@@ -12,7 +12,7 @@ from rlhab.cli.common import console, fail, guarded
 
 def register(app: typer.Typer) -> None:
     @app.command()
-    @guarded
+    @guarded(params={"names": "only"})  # the library's name
     def bench(
         json_: bool = typer.Option(False, "--json", help="print one JSON object"),
         only: Optional[list[str]] = typer.Option(None, "--only", help="run just these benchmarks (sim, baseline, train, report, torchrl)"),

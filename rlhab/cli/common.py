@@ -1,8 +1,8 @@
 """Shared CLI plumbing: one console, the profile options, the error boundary and the flag names.
 
 Library errors (`RlhabError`) become one red line on stderr and exit status 2, the parameter
-they name written as the command's flag (``episodes 0: ...`` -> ``--episodes 0: ...``); Ctrl-C
-becomes exit status 130 after the command has had its chance to save.
+the error names (`err.param`) written as the command's flag (``episodes 0: ...`` ->
+``--episodes 0: ...``); Ctrl-C becomes exit status 130 after the command has had its chance to save.
 """
 
 from __future__ import annotations
@@ -12,7 +12,6 @@ import functools
 import inspect
 import math
 import os
-import re
 import sys
 from pathlib import Path
 from typing import Any, Callable, Optional, get_args, get_type_hints
@@ -42,52 +41,28 @@ PROFILE_HELP = f"a bundled profile's name (six_agents.yaml) or a YAML file's pat
 ProfileOpt = typer.Option(None, "--profile", "-p", help=PROFILE_HELP, show_default=False)
 SetOpt = typer.Option(None, "--set", help="override a profile key, e.g. --set episode.steps=100 (repeatable)")
 
-# library parameters whose name is not the command option's (the option's flag is shown for them)
-PARAM_ALIASES = {
-    "override": "set_",
-    "out_dir": "out",
-    "train_dir": "run",
-    "shown_episodes": "episodes_shown",
-    "resamples": "bootstrap",
-    "run_specs": "runs",
-    "names": "only",
-    "years": "year",
-    "levels_hpa": "levels",
-    "stations_file": "stations",
-}
-
-
-_LEADING = re.compile(r"^[a-z][a-z0-9_]*(?=[ :]|$)")
-_QUOTED = re.compile(r"`([a-z][a-z0-9_]*)`")
-
-
-def command_flags(fn: Callable[..., Any]) -> dict[str, str]:
-    """Library parameter name -> the long flag of the command's option that feeds it."""
+def command_flags(fn: Callable[..., Any], params: dict[str, str] | None = None) -> dict[str, str]:
+    """Library parameter name -> the long flag of the command's option that feeds it: each option's
+    own name, and `params` (library parameter -> the command's parameter) where the names differ."""
     flags = {}
     for name, p in inspect.signature(fn).parameters.items():
         decls = getattr(p.default, "param_decls", None) if isinstance(p.default, typer.models.OptionInfo) else None
         long = [d for d in decls or () if d.startswith("--")]
         if long:
             flags[name] = long[0]
-    flags.update({lib: flags[opt] for lib, opt in PARAM_ALIASES.items() if opt in flags})
+    flags.update({lib: flags[opt] for lib, opt in (params or {}).items() if opt in flags})
     return flags
 
 
 def flag_message(err: RlhabError, flags: dict[str, str]) -> str:
-    """The error's line as the command's user knows it: the parameter it is about (`err.param`,
-    or a leading parameter name), any ``param=value`` hint and any `param` in backticks, written
-    as flags."""
-    text = _QUOTED.sub(lambda m: flags.get(m.group(1), m.group(0)), str(err))
-    for param, flag in flags.items():
-        text = re.sub(rf"(?<![\w.-]){re.escape(param)}=", f"{flag} ", text)
-    param = getattr(err, "param", None)
-    if param is None and (lead := _LEADING.match(text)) and lead.group(0) in flags:
-        param = lead.group(0)
-    if param in flags:
-        if text.startswith((f"{param} ", f"{param}:")):
-            return flags[param] + text[len(param) :]
-        return f"{flags[param]}: {text}"
-    return text
+    """The error's line as the command's user knows it: the parameter it is about (`err.param`, the
+    one name a library error carries) written as the command's flag, the rest as the library wrote it."""
+    text, param = str(err), getattr(err, "param", None)
+    if param not in flags:
+        return text
+    if text == param or text.startswith((f"{param} ", f"{param}:")):
+        return flags[param] + text[len(param) :]
+    return f"{flags[param]}: {text}"
 
 
 MAX_MESSAGE_CHARS = 2000
@@ -124,12 +99,16 @@ def _check_args(flags: dict[str, str], kwargs: dict[str, Any], paths: set[str]) 
             check_seed(value)
 
 
-def guarded(fn: Callable[..., Any]) -> Callable[..., Any]:
+def guarded(fn: Callable[..., Any] | None = None, *, params: dict[str, str] | None = None) -> Any:
     """Run a command body, turning user errors into one line and exit status 2.
 
     Every argument is checked first (`_check_args`); an OSError from the file system that a
-    library call did not already explain becomes one line naming the path."""
-    flags = command_flags(fn)
+    library call did not already explain becomes one line naming the path. `params` maps the
+    library's parameter names to the command's where they differ (``{"out_dir": "out"}``), so an
+    error about one shows the command's flag. Use as ``@guarded`` or ``@guarded(params=...)``."""
+    if fn is None:
+        return functools.partial(guarded, params=params)
+    flags = command_flags(fn, params)
     paths = set()
     hints = get_type_hints(fn)
     for name, p in inspect.signature(fn).parameters.items():

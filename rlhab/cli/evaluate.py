@@ -14,7 +14,7 @@ from rlhab.runs import read_profile
 
 def register(app: typer.Typer) -> None:
     @app.command()
-    @guarded
+    @guarded(params={"out_dir": "out", "train_dir": "run", "override": "set_"})  # the job's names that are not the flags'
     def evaluate(
         run: Path = typer.Option(..., "--run", help="a training run folder (from rlhab train)"),
         set_: Optional[list[str]] = typer.Option(None, "--set", help="override a key of the run's profile, e.g. --set agents=11 (a set policy flies any team size; repeatable)"),

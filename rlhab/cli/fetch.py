@@ -17,7 +17,7 @@ from rlhab.winds.era5 import DEFAULT_LEVELS_HPA, DEFAULT_MAX_FIELDS, VARIABLES
 
 def register(app: typer.Typer) -> None:
     @app.command("fetch-era5")
-    @guarded
+    @guarded(params={"years": "year", "levels_hpa": "levels"})  # the library's names that are not the flags'
     def fetch_era5(
         month: Optional[int] = typer.Option(None, "--month", help="month 1-12 (required; the paper: 7)"),
         region: str = typer.Option("sw-us", "--region", help="named region (rlhab/winds/regions.json, or $RLHAB_HOME/regions.json)"),

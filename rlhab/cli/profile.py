@@ -25,7 +25,7 @@ def register(app: typer.Typer) -> None:
             console.print(name)
 
     @group.command("show")
-    @guarded
+    @guarded(params={"override": "set_"})
     def show(profile: str = typer.Argument(DEFAULT_PROFILE, help=PROFILE_HELP), set_: Optional[list[str]] = SetOpt) -> None:
         """Print a profile as rlhab resolves it (YAML)."""
         console.print(load_profile_cli(profile, set_).to_yaml(), highlight=False, end="")

@@ -12,7 +12,7 @@ from rlhab.cli.common import console, err_console, fail, guarded
 
 def register(app: typer.Typer) -> None:
     @app.command()
-    @guarded
+    @guarded(params={"out_dir": "out", "shown_episodes": "episodes_shown", "resamples": "bootstrap", "run_specs": "runs"})  # the library's names
     def report(
         more_runs: Optional[list[str]] = typer.Argument(None, metavar="RUN", help="more runs, after --runs (--runs A B C)"),
         compare: str = typer.Option(..., "--compare", help="the reference controller every other one is compared with: baseline (greedy) or lookahead"),

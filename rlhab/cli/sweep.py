@@ -12,7 +12,7 @@ from rlhab.cli.common import SetOpt, console, err_console, guarded
 
 def register(app: typer.Typer) -> None:
     @app.command()
-    @guarded
+    @guarded(params={"override": "set_"})  # the library's names that are not the flags'
     def sweep(
         profile: Optional[list[str]] = typer.Option(None, "--profile", "-p", help="bundled profile name or a YAML path (repeatable; default six_agents.yaml)"),
         seeds: str = typer.Option(..., "--seeds", help="seeds, e.g. 0-4 or 0,2,5"),

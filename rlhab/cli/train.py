@@ -12,7 +12,7 @@ from rlhab.cli.common import ProfileOpt, SetOpt, console, err_console, fail, gua
 
 def register(app: typer.Typer) -> None:
     @app.command()
-    @guarded
+    @guarded(params={"out_dir": "out", "override": "set_"})  # the job's names that are not the flags'
     def train(
         profile: str = ProfileOpt,
         set_: Optional[list[str]] = SetOpt,

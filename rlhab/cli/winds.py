@@ -38,7 +38,7 @@ _COUNT_LABELS = {
 
 def register(app: typer.Typer) -> None:
     @app.command("build-synthetic-winds")
-    @guarded
+    @guarded(params={"years": "year", "stations_file": "stations"})  # the library's names that are not the flags'
     def build_synthetic_winds(
         month: Optional[int] = typer.Option(None, "--month", help="month 1-12 (required with --sondes/--download)"),
         region: str = typer.Option("sw-us", "--region", help="named region (rlhab/winds/regions.json, or $RLHAB_HOME/regions.json)"),

@@ -114,7 +114,7 @@ def run_qmix(
             try:
                 create_train_folder(run_dir, profile)
             except StoreError as err:
-                raise StoreError(f"out_dir {err} (continue it with resume={run_dir})", param="out_dir") from None
+                raise StoreError(f"out_dir {err} (resume {run_dir} to continue it)", param="out_dir") from None
         return _train(run_dir, profile, cfg, ckpt, meta_prev, winds, progress, started, resumed=resume is not None)
 
 

@@ -93,7 +93,7 @@ def check_device(device: str) -> None:
     if device not in ("cpu", "cuda"):
         raise RlhabError(f"device {device}: not allowed (allowed: cpu, cuda)", param="device")
     if device == "cuda" and not torch.cuda.is_available():
-        raise RlhabError(f"device cuda: CUDA is not available here (torch {torch.__version__}); use device=cpu", param="device")
+        raise RlhabError(f"device cuda: CUDA is not available here (torch {torch.__version__}); use the cpu device", param="device")
 
 
 def set_torch_threads(threads: int | None = None) -> int:

@@ -36,15 +36,15 @@ def _resolve(name_or_path: str | Path) -> tuple[str, str]:
     if text_name and path.is_file():
         try:
             if path.stat().st_size > MAX_PROFILE_BYTES:
-                raise ProfileError(f"profile {label}: larger than {MAX_PROFILE_BYTES:,} bytes, too large for a profile")
+                raise ProfileError(f"profile {label}: larger than {MAX_PROFILE_BYTES:,} bytes, too large for a profile", param="profile")
             with open(path, encoding="utf-8") as fh:
                 return text_name, fh.read(MAX_PROFILE_BYTES + 1)
         except (OSError, UnicodeDecodeError) as err:
-            raise ProfileError(f"profile {label}: cannot be read ({getattr(err, 'strerror', None) or type(err).__name__})") from None
+            raise ProfileError(f"profile {label}: cannot be read ({getattr(err, 'strerror', None) or type(err).__name__})", param="profile") from None
     raise ProfileError(
         f"profile {label}: no such file and no bundled profile of that name "
         f"(bundled: {', '.join(bundled_profiles())}; a file in this folder: ./NAME.yaml)"
-    )
+    , param="profile")
 
 
 def _yaml_children(node: yaml.Node) -> list[yaml.Node]:
@@ -114,7 +114,7 @@ def _apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any], source:
     for dotted, value in overrides.items():
         parts = dotted.split(".")
         if not all(parts):
-            raise ProfileError(f"profile {source}: override key {shown(dotted)} is empty or has an empty part (e.g. episode.steps)")
+            raise ProfileError(f"profile {source}: override key {shown(dotted)} is empty or has an empty part (e.g. episode.steps)", param="profile")
         node = data
         for depth, part in enumerate(parts[:-1]):
             child = node.get(part)
@@ -122,7 +122,7 @@ def _apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any], source:
                 child = node[part] = {}
             if not isinstance(child, dict):
                 where = ".".join(parts[: depth + 1])
-                raise ProfileError(f"profile {source}: override {shown(dotted, quote=False)}: {shown(where, quote=False)} is not a section")
+                raise ProfileError(f"profile {source}: override {shown(dotted, quote=False)}: {shown(where, quote=False)} is not a section", param="profile")
             node = child
         node[parts[-1]] = value
     return data
@@ -201,7 +201,7 @@ def _describe(err: ValidationError, data: Mapping[str, Any], source: str) -> str
 def profile_from_dict(data: Mapping[str, Any], source: str = "custom") -> Profile:
     """Validate a dict (as read from YAML) into a Profile, or raise ProfileError."""
     if not isinstance(data, Mapping):
-        raise ProfileError(f"profile {shown(source, quote=False)}: expected a mapping of keys at the top level, got {type(data).__name__}")
+        raise ProfileError(f"profile {shown(source, quote=False)}: expected a mapping of keys at the top level, got {type(data).__name__}", param="profile")
     data = dict(data)
     data.setdefault("name", source)
     try:

@@ -76,7 +76,7 @@ def load_train_run(run_dir: Path) -> TrainRun:
 def checkpoint_path(run_dir: Path, name: str) -> Path:
     """Where a training run keeps its `best` or `last` checkpoint."""
     if name not in CHECKPOINTS:
-        raise StoreError(f"checkpoint {name}: not allowed (allowed: {', '.join(CHECKPOINTS)})")
+        raise StoreError(f"checkpoint {name}: not allowed (allowed: {', '.join(CHECKPOINTS)})", param="checkpoint")
     return Path(run_dir) / "checkpoints" / f"{name}.pt"
 
 

@@ -78,7 +78,7 @@ def run_sweep(
     out = check_out_dir(out, "out")
     addr = resolve_address(address)  # its form, then a short connection: before the folder is touched
     if addr.mode != "none" and not ray_available():
-        raise RlhabError(f"address: {RAY_HINT}")
+        raise RlhabError(f"address: {RAY_HINT}", param="address")
     store = store or Store.default()
     sweep_dir = out if out is not None else store.new_run_dir("sweep", _label(spec.profiles))
     arguments = json.loads(json.dumps(spec.arguments()))

@@ -54,15 +54,15 @@ def parse_seeds(text: str | Sequence[int]) -> tuple[int, ...]:
         for part in text.replace(" ", "").split(","):
             m = re.fullmatch(r"(\d{1,19})(?:-(\d{1,19}))?", part)
             if not m or (m[2] is not None and int(m[2]) < int(m[1])):
-                raise RlhabError(f"seeds {shown(text)}: expected seeds like 0-4 or 0,2,5 (non-negative, ranges low-high)")
+                raise RlhabError(f"seeds {shown(text)}: expected seeds like 0-4 or 0,2,5 (non-negative, ranges low-high)", param="seeds")
             lo, hi = check_seed(int(m[1]), "seeds"), check_seed(int(m[2] if m[2] is not None else m[1]), "seeds")
             if len(seeds) + hi - lo + 1 > MAX_SEEDS:
                 raise RlhabError(f"seeds {shown(text)}: at most {MAX_SEEDS:,} seeds in one sweep", param="seeds")
             seeds += range(lo, hi + 1)
     if not seeds or len(seeds) > MAX_SEEDS:
-        raise RlhabError(f"seeds {shown(text)}: give from 1 to {MAX_SEEDS:,} seeds")
+        raise RlhabError(f"seeds {shown(text)}: give from 1 to {MAX_SEEDS:,} seeds", param="seeds")
     if len(set(seeds)) != len(seeds):
-        raise RlhabError(f"seeds {shown(text)}: a seed is given twice")
+        raise RlhabError(f"seeds {shown(text)}: a seed is given twice", param="seeds")
     return tuple(seeds)
 
 
@@ -71,10 +71,10 @@ def parse_jobs(text: str | Sequence[str]) -> tuple[str, ...]:
     items = [j.strip() for j in (text.split(",") if isinstance(text, str) else text) if j.strip()]
     bad = [j for j in items if j not in JOBS]
     if not items or bad:
-        raise RlhabError(f"jobs {','.join(items) or text!r}: allowed are {', '.join(JOBS)} (comma-separated)")
+        raise RlhabError(f"jobs {','.join(items) or text!r}: allowed are {', '.join(JOBS)} (comma-separated)", param="jobs")
     for job, needed in NEEDS.items():
         if job in items and needed not in items:
-            raise RlhabError(f"jobs: {job} flies the sweep's own trained policies, so it needs {needed} too")
+            raise RlhabError(f"jobs: {job} flies the sweep's own trained policies, so it needs {needed} too", param="jobs")
     return tuple(j for j in JOBS if j in items)
 
 
@@ -87,7 +87,7 @@ def parse_grid_item(item: str) -> tuple[str, list[Any]]:
     except yaml.YAMLError:
         values = None
     if not isinstance(values, list) or not values:
-        raise RlhabError(f"grid {shown(item, quote=False)}: expected key=value1,value2,... (e.g. grid agents=4,6,11)")
+        raise RlhabError(f"grid {shown(item, quote=False)}: expected key=value1,value2,... (e.g. grid agents=4,6,11)", param="grid")
     return key, values
 
 
@@ -186,11 +186,11 @@ def make_spec(
                          param="grid")  # fmt: skip
     for key, values in grid.items():
         if not key or not values:
-            raise RlhabError(f"grid {key}: give a dotted key and at least one value")
+            raise RlhabError(f"grid {key}: give a dotted key and at least one value", param="grid")
         if len({json.dumps(v, sort_keys=True) for v in values}) != len(values):
-            raise RlhabError(f"grid {key}: a value is given twice")
+            raise RlhabError(f"grid {key}: a value is given twice", param="grid")
         if key in sets:
-            raise RlhabError(f"grid {key}: also given in sets; give it in one of them")
+            raise RlhabError(f"grid {key}: also given in sets; give it in one of them", param="grid")
     for p in profiles:
         base = load_profile(p, sets)  # a bad profile or set value fails every trial: refuse it now
         for key, values in grid.items():

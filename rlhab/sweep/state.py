@@ -135,15 +135,15 @@ def _read_spec_file(sweep_dir: Path) -> dict[str, Any]:
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise StoreError(f"sweep {sweep_dir}: no {SWEEP_FILE} (not a sweep folder)") from None
+        raise StoreError(f"sweep {sweep_dir}: no {SWEEP_FILE} (not a sweep folder)", param="sweep") from None
     except (OSError, UnicodeDecodeError, ValueError) as err:
-        raise StoreError(f"sweep {sweep_dir}: {SWEEP_FILE} is corrupt ({type(err).__name__})") from None
+        raise StoreError(f"sweep {sweep_dir}: {SWEEP_FILE} is corrupt ({type(err).__name__})", param="sweep") from None
     if isinstance(data, dict) and data.get("format") is None and "trials" in data:
         raise StoreError(f"sweep {sweep_dir}: {SWEEP_FILE} was written by an older rlhab (it lists its trials); "
-                         "rerun the sweep into a new folder")  # fmt: skip
+                         "rerun the sweep into a new folder", param="sweep")  # fmt: skip
     if not isinstance(data, dict) or set(data) != _KEYS or data["format"] != FORMAT or not isinstance(data["arguments"], dict):
         raise StoreError(f"sweep {sweep_dir}: {SWEEP_FILE} is corrupt or not written by this rlhab "
-                         f"(expected format {FORMAT} with the keys {', '.join(sorted(_KEYS))})")  # fmt: skip
+                         f"(expected format {FORMAT} with the keys {', '.join(sorted(_KEYS))})", param="sweep")  # fmt: skip
     return data
 
 
@@ -151,14 +151,14 @@ def _state(sweep_dir: Path, spec: SweepSpec, data: dict[str, Any]) -> SweepState
     trials = [TrialState(t.job, t.profile, t.seed, dict(t.overrides), t.run) for t in spec.trials()]
     if data["trials"] != len(trials):
         raise StoreError(f"sweep {sweep_dir}: {SWEEP_FILE} says {shown(data['trials'], 20)} trials but its arguments make "
-                         f"{len(trials)}; the file was edited, use another folder")  # fmt: skip
+                         f"{len(trials)}; the file was edited, use another folder", param="sweep")  # fmt: skip
     by_run = {t.run: t for t in trials}
     for n, event in _events(sweep_dir / EVENTS_FILE):
         t = by_run.get(event.get("run")) if isinstance(event, dict) else None
         status, attempts = (event.get("status"), event.get("attempts")) if t is not None else (None, None)
         if t is None or status not in STATUSES or not isinstance(attempts, int) or isinstance(attempts, bool):
             raise StoreError(f"sweep {sweep_dir}: {EVENTS_FILE} line {n} names no trial of this sweep or no state; "
-                             "the file was edited, use another folder")  # fmt: skip
+                             "the file was edited, use another folder", param="sweep")  # fmt: skip
         t.status, t.attempts = status, attempts
         t.error = str(event["error"])[:500] if event.get("error") is not None else None
         t.wall_s = float(event["wall_s"]) if isinstance(event.get("wall_s"), (int, float)) else None
@@ -193,7 +193,7 @@ def load_sweep(sweep_dir: Path) -> SweepState:
         spec = spec_from_arguments(data["arguments"])
         check_runs(spec)
     except RlhabError as err:
-        raise StoreError(f"sweep {sweep_dir}: {SWEEP_FILE}'s arguments are not a sweep's ({err})") from None
+        raise StoreError(f"sweep {sweep_dir}: {SWEEP_FILE}'s arguments are not a sweep's ({err})", param="sweep") from None
     return _state(sweep_dir, spec, data)
 
 
@@ -208,12 +208,12 @@ def open_sweep(sweep_dir: Path, spec: SweepSpec) -> SweepState:
         if data["rlhab_version"] != __version__:
             differ.append(f"rlhab version ({shown(data['rlhab_version'], 40)}, here {__version__})")
         if differ:
-            raise RlhabError(f"out {sweep_dir}: holds a different sweep (differs in {', '.join(differ)}); use another folder")
+            raise RlhabError(f"out {sweep_dir}: holds a different sweep (differs in {', '.join(differ)}); use another folder", param="out")
         state = _state(sweep_dir, spec, data)
         state.compact()
         return state
     if sweep_dir.is_dir() and any(p.name not in (LOCK_FILE, OWNER_FILE) for p in sweep_dir.iterdir()):
-        raise RlhabError(f"out {sweep_dir}: not empty and holds no {SWEEP_FILE}; use a new or empty folder")
+        raise RlhabError(f"out {sweep_dir}: not empty and holds no {SWEEP_FILE}; use a new or empty folder", param="out")
     make_dir(sweep_dir, "out")
     data = {"format": FORMAT, "arguments": arguments, "rlhab_version": __version__, "trials": len(spec.trials())}
     state = _state(sweep_dir, spec, data)

@@ -59,22 +59,24 @@ class DataRegion:
         return (lat >= self.south) & (lat <= self.north) & (lon >= self.west) & (lon <= self.east)
 
 
-def check_area(area, what: str) -> tuple[float, float, float, float]:
-    """Validate [N, W, S, E] and return it as floats with longitudes in [-180, 180)."""
+def check_area(area, what: str, param: str | None = None) -> tuple[float, float, float, float]:
+    """Validate [N, W, S, E] and return it as floats with longitudes in [-180, 180) (`param`: the
+    argument that gave it, which errors name)."""
     try:
         n, w, s, e = (float(x) for x in area)
     except (TypeError, ValueError):
-        raise RegionError(f"{what}: area {echo(area)} is not allowed: expected four numbers N,W,S,E (degrees)") from None
+        raise RegionError(f"{what}: area {echo(area)} is not allowed: expected four numbers N,W,S,E (degrees)", param=param) from None
     if not (-180.0 <= w <= 360.0 and -180.0 <= e <= 360.0):  # past 360 is a typo, never wrapped into a huge box
-        raise RegionError(f"{what}: area {echo(area)} is not allowed: longitudes W and E must lie in [-180, 360]")
+        raise RegionError(f"{what}: area {echo(area)} is not allowed: longitudes W and E must lie in [-180, 360]", param=param)
     w = (w + 180.0) % 360.0 - 180.0
     e = (e + 180.0) % 360.0 - 180.0 if e != 180.0 else 180.0
     if not (-90.0 <= s < n <= 90.0):
-        raise RegionError(f"{what}: area {echo(area)} is not allowed: need -90 <= S < N <= 90")
+        raise RegionError(f"{what}: area {echo(area)} is not allowed: need -90 <= S < N <= 90", param=param)
     if not w < e:
         raise RegionError(
             f"{what}: area {echo(area)} is not allowed: need W < E once both are read in [-180, 180] "
-            f"(here W {w:g}, E {e:g}; boxes across the date line are not supported)"
+            f"(here W {w:g}, E {e:g}; boxes across the date line are not supported)",
+            param=param,
         )
     return n, w, s, e
 
@@ -104,9 +106,9 @@ def _read_table(text: str, source: str, base_dir: Path | None) -> dict[str, Data
     try:
         raw = json.loads(text)
     except json.JSONDecodeError as err:
-        raise RegionError(f"region table {source}: not valid JSON ({err.msg} at line {err.lineno})") from None
+        raise RegionError(f"region table {source}: not valid JSON ({err.msg} at line {err.lineno})", param="region") from None
     if not isinstance(raw, dict):
-        raise RegionError(f"region table {source}: expected an object of name -> region")
+        raise RegionError(f"region table {source}: expected an object of name -> region", param="region")
     return {name: _parse(name, entry, source, base_dir) for name, entry in raw.items()}
 
 
@@ -124,5 +126,5 @@ def get_region(name: str, home: Path | None = None) -> DataRegion:
     """A region by name, or a RegionError listing the known ones."""
     table = regions(home)
     if name not in table:
-        raise RegionError(f"region {name!r}: unknown (known: {', '.join(sorted(table))}; add one in $RLHAB_HOME/{USER_REGIONS_FILE})")
+        raise RegionError(f"region {name!r}: unknown (known: {', '.join(sorted(table))}; add one in $RLHAB_HOME/{USER_REGIONS_FILE})", param="region")
     return table[name]

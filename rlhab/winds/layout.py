@@ -212,9 +212,9 @@ def _write_netcdf(ds: "xr.Dataset", tmp: Path, what: str, encoding=None) -> None
 def check_month(month: int | None) -> int:
     """The month 1-12 of a data request, or an RlhabError naming `month`."""
     if month is None:
-        raise RlhabError("month is required: a month 1-12 (the paper's setting: 7)")
+        raise RlhabError("month is required: a month 1-12 (the paper's setting: 7)", param="month")
     if not 1 <= int(month) <= 12:
-        raise RlhabError(f"month {month}: must be 1-12")
+        raise RlhabError(f"month {month}: must be 1-12", param="month")
     return int(month)
 
 

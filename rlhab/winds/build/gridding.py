@@ -44,17 +44,17 @@ class SondeGridSpec:
     def check(self) -> "SondeGridSpec":
         lo, hi = self.band_km
         if not 0.0 <= lo < hi <= 60.0:
-            raise RlhabError(f"band_km {lo:g},{hi:g}: need 0 <= min < max <= 60")
+            raise RlhabError(f"band_km {lo:g},{hi:g}: need 0 <= min < max <= 60", param="band_km")
         if not 10.0 <= self.bin_m <= 5000.0:
-            raise RlhabError(f"bin_m {self.bin_m:g}: must be 10-5000 m")
+            raise RlhabError(f"bin_m {self.bin_m:g}: must be 10-5000 m", param="bin_m")
         if not 0.0 <= self.margin_km <= 10.0 or lo - self.margin_km < 0:
-            raise RlhabError(f"margin_km {self.margin_km:g}: must be 0-10 km and keep the lowest bin above 0 km")
+            raise RlhabError(f"margin_km {self.margin_km:g}: must be 0-10 km and keep the lowest bin above 0 km", param="margin_km")
         if not 0.01 <= self.grid_deg <= 5.0:
-            raise RlhabError(f"grid_deg {self.grid_deg:g}: must be 0.01-5 degrees")
+            raise RlhabError(f"grid_deg {self.grid_deg:g}: must be 0.01-5 degrees", param="grid_deg")
         if self.method not in METHODS:
-            raise RlhabError(f"method {self.method}: unknown (allowed: {', '.join(METHODS)})")
+            raise RlhabError(f"method {self.method}: unknown (allowed: {', '.join(METHODS)})", param="method")
         if not 0.0 <= self.sigma_deg <= 20.0:
-            raise RlhabError(f"sigma_deg {self.sigma_deg:g}: must be 0-20 degrees (0 = no smoothing)")
+            raise RlhabError(f"sigma_deg {self.sigma_deg:g}: must be 0-20 degrees (0 = no smoothing)", param="sigma_deg")
         if self.max_gap_km <= 0:
             raise RlhabError(f"max_gap_km {self.max_gap_km:g}: must be positive")
         return self
@@ -110,7 +110,7 @@ def grid_axes(region: DataRegion, grid_deg: float) -> tuple[np.ndarray, np.ndarr
     ny = int(np.floor((region.north - region.south) / grid_deg + 1e-9)) + 1
     nx = int(np.floor((region.east - region.west) / grid_deg + 1e-9)) + 1
     if ny < 2 or nx < 2:
-        raise RlhabError(f"grid_deg {grid_deg:g}: region {region.name} spans fewer than 2 grid cells")
+        raise RlhabError(f"grid_deg {grid_deg:g}: region {region.name} spans fewer than 2 grid cells", param="grid_deg")
     return np.round(region.south + grid_deg * np.arange(ny), 6), np.round(region.west + grid_deg * np.arange(nx), 6)
 
 

@@ -298,7 +298,7 @@ def read_soundings(
     """
     folder = Path(folder).expanduser()
     if not folder.is_dir():
-        raise SondeDataError(f"sondes {folder}: no such folder")
+        raise SondeDataError(f"sondes {folder}: no such folder", param="sondes")
     counts = counts or SondeCounts()
     wanted = {s.id for s in stations}
     years = sorted(set(int(y) for y in years))
@@ -391,7 +391,7 @@ def download_station_files(
                         raise SondeDataError(
                             f"download {url}: failed after {attempt} tries ({_reason(err)}); "
                             "run again to resume (bytes so far are kept)"
-                        ) from None
+                        , param="download") from None
                     say(f"{sid}: {_reason(err)}; retry {attempt}/{retries} in {retry_wait_s * attempt:g} s")
                     time.sleep(retry_wait_s * attempt)
                     continue
@@ -401,7 +401,7 @@ def download_station_files(
                     break
                 part.unlink(missing_ok=True)  # complete but not a zip: start over
                 if attempt > retries:
-                    raise SondeDataError(f"download {url}: the archive sent something that is not a zip of an IGRA2 station file")
+                    raise SondeDataError(f"download {url}: the archive sent something that is not a zip of an IGRA2 station file", param="download")
                 say(f"{sid}: download was not a valid zip; retry {attempt}/{retries}")
     return files, missing
 
@@ -430,7 +430,7 @@ def _transfer(session, url: str, part: Path, sid: str, timeout_s: float, progres
         if r.status_code >= 500 or r.status_code == 429:
             raise _Transient(f"HTTP {r.status_code}")
         if r.status_code not in (200, 206):
-            raise SondeDataError(f"download {url}: HTTP {r.status_code} {r.reason}")
+            raise SondeDataError(f"download {url}: HTTP {r.status_code} {r.reason}", param="download")
         if r.status_code == 200:
             have = 0  # the server ignored the range: start over
         length = r.headers.get("Content-Length")

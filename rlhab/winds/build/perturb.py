@@ -47,9 +47,9 @@ class PerturbationSpec:
     def check(self) -> "PerturbationSpec":
         for label, value in (("amplitude_mps", self.amplitude_mps), ("length_km", self.length_km), ("vertical_km", self.vertical_km), ("time_h", self.time_h)):
             if not value > 0:
-                raise RlhabError(f"{label} {value:g}: must be positive")
+                raise RlhabError(f"{label} {value:g}: must be positive", param=label)
         if self.seed < 0:
-            raise RlhabError(f"seed {self.seed}: must be 0 or more")
+            raise RlhabError(f"seed {self.seed}: must be 0 or more", param="seed")
         return self
 
 

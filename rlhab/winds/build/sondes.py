@@ -53,7 +53,7 @@ def region_stations(region: DataRegion, stations_file: Path | str | None) -> lis
     """The stations of a station list (the region's, or `stations_file`) that lie in the region."""
     source = stations_file or region.stations
     if source is None:
-        raise SondeDataError(f"region {region.name} names no station list; give one as `stations_file` (a CSV id,name,lat,lon,elev_m)")
+        raise SondeDataError(f"region {region.name} names no station list; give a station list file (a CSV id,name,lat,lon,elev_m)", param="region")
     listed = read_station_list(source, region.base_dir if stations_file is None else None)
     inside = [s for s in listed if bool(region.contains(s.lat, s.lon))]
     if not inside:
@@ -84,7 +84,7 @@ def build_sonde_truth(
     spec = (spec or SondeGridSpec()).check()
     years = sorted(set(int(y) for y in years))
     if not years:
-        raise RlhabError("years: give at least one year")
+        raise RlhabError("years: give at least one year", param="years")
     reg = get_region(region, store.root)
     stations = region_stations(reg, stations_file)
     folder = Path(sondes).expanduser() if sondes else store.root / "cache" / "igra2"
@@ -93,9 +93,9 @@ def build_sonde_truth(
         if lacking:
             say(f"the archive has no file for {', '.join(lacking)}")
         if not files:
-            raise SondeDataError(f"igra2_url {igra2_url}: none of the {len(stations)} station files could be fetched")
+            raise SondeDataError(f"igra2_url {igra2_url}: none of the {len(stations)} station files could be fetched", param="igra2_url")
     elif sondes is None:
-        raise RlhabError("sondes is required (a folder of IGRA2 *-data.txt or .zip station files), or set `download`")
+        raise RlhabError("sondes is required (a folder of IGRA2 *-data.txt or .zip station files), or have them downloaded", param="sondes")
     results = []
     for year, ds_name, out_path in output_names(name, f"sondes-{region}", month, years, out):
         soundings, counts = read_soundings(folder, stations, lambda la, lo: bool(reg.contains(la, lo)), [year], month)
@@ -105,7 +105,7 @@ def build_sonde_truth(
                 f"sondes {folder}: no usable 00Z/12Z sounding for {year}-{month:02d} from the {len(stations)} stations of "
                 f"{reg.name} ({counts.files_read} station files read, {counts.soundings_in_month} soundings in the month, "
                 f"{counts.skipped_never_reach_band} never reached {spec.band_km[0]:g} km, {counts.skipped_no_wind} without wind)"
-            )
+            , param="sondes")
         recipe = {**asdict(spec), "region": reg.name, "area": list(reg.area), "year": year, "month": month}
         attrs = {
             "title": f"Truth winds from IGRA2 radiosondes, {reg.name} {year}-{month:02d}",

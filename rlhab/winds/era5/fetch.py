@@ -48,9 +48,9 @@ def fetch_era5(
     gap would be interpolated across). Every message, logged or raised, passes the `Redactor`.
     """
     if retries < 0:
-        raise RlhabError(f"retries {retries}: must not be negative")
+        raise RlhabError(f"retries {retries}: must not be negative", param="retries")
     if retry_wait_s < 0:
-        raise RlhabError(f"retry_wait_s {retry_wait_s:g}: must not be negative")
+        raise RlhabError(f"retry_wait_s {retry_wait_s:g}: must not be negative", param="retry_wait_s")
     if attempts < 1:
         raise RlhabError(f"attempts {attempts}: must be at least 1")
     store = store or Store.default()
@@ -80,7 +80,7 @@ def _fetch_output(output: Era5Output, plan: Era5Plan, fetch, store: Store, url: 
             halves = halve(part)
             if halves is None:
                 raise CdsRefusedError(
-                    f"{err}, even as one day of one variable ({part.fields} fields); ask for fewer `hours` or `levels_hpa`"
+                    f"{err}, even as one day of one variable ({part.fields} fields); ask for fewer hours or pressure levels"
                 ) from None
             refused_at = min(part.fields, refused_at or part.fields)
             limit = min(limit, max(h.fields for h in halves))

@@ -52,14 +52,14 @@ def parse_hours(text: str) -> tuple[int, ...]:
             a, b = int(lo), int(hi) if hi else int(lo)
             by = int(step) if step else 1
             if not (0 <= a <= 23 and 0 <= b <= 23):  # checked before expanding: 0-10000000000 is refused, not built
-                raise RlhabError(f"hours {shown}: hours must lie in 0-23 (e.g. 0-23, 0,12 or 0-23/3)")
+                raise RlhabError(f"hours {shown}: hours must lie in 0-23 (e.g. 0-23, 0,12 or 0-23/3)", param="hours")
             if by < 1:
-                raise RlhabError(f"hours {shown}: the step after '/' must be at least 1 (e.g. 0-23/3)")
+                raise RlhabError(f"hours {shown}: the step after '/' must be at least 1 (e.g. 0-23/3)", param="hours")
             out.update(range(a, b + 1, by))
     except ValueError:
-        raise RlhabError(f"hours {shown}: expected hours 0-23 like 0-23, 0,12 or 0-23/3") from None
+        raise RlhabError(f"hours {shown}: expected hours 0-23 like 0-23, 0,12 or 0-23/3", param="hours") from None
     if not out:
-        raise RlhabError(f"hours {shown}: no hour in it (e.g. 0-23, 0,12 or 0-23/3)")
+        raise RlhabError(f"hours {shown}: no hour in it (e.g. 0-23, 0,12 or 0-23/3)", param="hours")
     return tuple(sorted(out))
 
 
@@ -69,9 +69,9 @@ def parse_years(items: Sequence[str]) -> tuple[int, ...]:
     try:
         years = {int(y) for item in items for y in str(item).split(",") if y.strip()}
     except ValueError:
-        raise RlhabError(f"years {echo(' '.join(map(str, items)))}: expected years like 2023 or 2021,2022") from None
+        raise RlhabError(f"years {echo(' '.join(map(str, items)))}: expected years like 2023 or 2021,2022", param="years") from None
     if not years:
-        raise RlhabError("years: give at least one year")
+        raise RlhabError("years: give at least one year", param="years")
     return tuple(sorted(years))
 
 
@@ -80,9 +80,9 @@ def parse_levels(text: str) -> tuple[int, ...]:
     try:
         levels = {int(x) for x in str(text).split(",") if x.strip()}
     except ValueError:
-        raise RlhabError(f"levels_hpa {echo(str(text))}: expected integer pressure levels in hPa, e.g. 150,125,100,70,50,30,20") from None
+        raise RlhabError(f"levels_hpa {echo(str(text))}: expected integer pressure levels in hPa, e.g. 150,125,100,70,50,30,20", param="levels_hpa") from None
     if len(levels) < 2 or min(levels) < 1 or max(levels) > 1000:
-        raise RlhabError(f"levels_hpa {echo(str(text))}: need at least 2 pressure levels between 1 and 1000 hPa")
+        raise RlhabError(f"levels_hpa {echo(str(text))}: need at least 2 pressure levels between 1 and 1000 hPa", param="levels_hpa")
     return tuple(sorted(levels, reverse=True))
 
 
@@ -90,8 +90,8 @@ def parse_area(text: str) -> tuple[float, float, float, float]:
     """'N,W,S,E' in degrees -> a checked box."""
     parts = str(text).split(",")
     if len(parts) != 4:
-        raise RlhabError(f"area {echo(str(text))}: expected N,W,S,E in degrees, e.g. 45,-125,25,-95")
-    return check_area(parts, "area")
+        raise RlhabError(f"area {echo(str(text))}: expected N,W,S,E in degrees, e.g. 45,-125,25,-95", param="area")
+    return check_area(parts, "area", "area")
 
 
 def parse_band(text: str) -> tuple[float, float]:
@@ -99,9 +99,9 @@ def parse_band(text: str) -> tuple[float, float]:
     try:
         lo, hi = (float(x) for x in str(text).split(","))
     except ValueError:
-        raise RlhabError(f"band_km {echo(str(text))}: expected min,max altitude in km, e.g. 15,25") from None
+        raise RlhabError(f"band_km {echo(str(text))}: expected min,max altitude in km, e.g. 15,25", param="band_km") from None
     if not 0.0 <= lo < hi <= 60.0:
-        raise RlhabError(f"band_km {echo(str(text))}: need 0 <= min < max <= 60")
+        raise RlhabError(f"band_km {echo(str(text))}: need 0 <= min < max <= 60", param="band_km")
     return lo, hi
 
 
@@ -204,14 +204,15 @@ def split_part(part: Era5Part, max_fields: int) -> tuple[Era5Part, ...]:
     """`part` as requests of at most `max_fields` fields: contiguous day blocks of all its
     variables, or of one variable each when one day of all of them is already too much."""
     if max_fields < 1:
-        raise RlhabError(f"max_fields {max_fields}: must be at least 1")
+        raise RlhabError(f"max_fields {max_fields}: must be at least 1", param="max_fields")
     groups, per_day = [part.variables], len(part.variables) * len(part.levels_hpa) * len(part.hours)
     if per_day > max_fields:
         groups, per_day = [(v,) for v in part.variables], len(part.levels_hpa) * len(part.hours)
         if per_day > max_fields:
             raise RlhabError(
                 f"max_fields {max_fields}: one day of one variable on {len(part.levels_hpa)} levels at {len(part.hours)} hours "
-                f"is already {per_day} fields; ask for fewer `hours` or `levels_hpa`, or raise `max_fields`"
+                f"is already {per_day} fields; ask for fewer hours or pressure levels, or allow more fields per request",
+                param="max_fields",
             )
     n_parts = math.ceil(len(part.days) / max(1, max_fields // per_day))
     return tuple(
@@ -282,16 +283,16 @@ def plan_era5(
     month = check_month(month)
     years = tuple(sorted(set(int(y) for y in years)))
     if not years or min(years) < 1940 or max(years) > 2100:
-        raise RlhabError(f"years {echo(','.join(map(str, years)))}: ERA5 starts in 1940; give years from 1940 on")
+        raise RlhabError(f"years {echo(','.join(map(str, years)))}: ERA5 starts in 1940; give years from 1940 on", param="years")
     reg = get_region(region, home)
     box = check_area(area, "area") if area is not None else reg.area
     unknown = [v for v in variables if v not in VARIABLES]
     if unknown:
-        raise RlhabError(f"variables {echo(','.join(variables))}: unknown {echo(', '.join(unknown))} (allowed: {', '.join(VARIABLES)})")
+        raise RlhabError(f"variables {echo(','.join(variables))}: unknown {echo(', '.join(unknown))} (allowed: {', '.join(VARIABLES)})", param="variables")
     variables = tuple(v for v in VARIABLES if v in set(variables))
     lacking = [v for v in REQUIRED_VARIABLES if v not in variables]
     if lacking:
-        raise RlhabError(f"variables {','.join(variables)}: must include u, v and z (a wind field needs them), lacks {', '.join(lacking)}")
+        raise RlhabError(f"variables {','.join(variables)}: must include u, v and z (a wind field needs them), lacks {', '.join(lacking)}", param="variables")
     levels_hpa = tuple(sorted({int(p) for p in levels_hpa}, reverse=True))
     band = band_km or default_band_km()
     lo_km, hi_km = float(altitude_km(levels_hpa[0] * 100.0)), float(altitude_km(levels_hpa[-1] * 100.0))
@@ -299,13 +300,13 @@ def plan_era5(
         raise RlhabError(
             f"levels_hpa {echo(','.join(map(str, levels_hpa)))}: span {lo_km:.1f}-{hi_km:.1f} km in the standard atmosphere, "
             f"which does not bracket the {band[0]:g}-{band[1]:g} km band (include 150 or 125 hPa and 20 hPa)"
-        )
+        , param="levels_hpa")
     hours = tuple(sorted(set(int(h) for h in hours)))
     if max_fields is not None and max_fields < 1:
-        raise RlhabError(f"max_fields {max_fields}: must be at least 1")
+        raise RlhabError(f"max_fields {max_fields}: must be at least 1", param="max_fields")
     ny, nx = grid_size(box)
     if ny < 2 or nx < 2:
-        raise RlhabError(f"area {','.join(f'{x:g}' for x in box)}: spans fewer than 2 grid points ({GRID_DEG} deg) in latitude or longitude")
+        raise RlhabError(f"area {','.join(f'{x:g}' for x in box)}: spans fewer than 2 grid points ({GRID_DEG} deg) in latitude or longitude", param="area")
 
     outputs = []
     for year, ds_name, out_path in output_names(name, f"era5-{region}", month, years, out):
