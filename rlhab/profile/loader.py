@@ -43,8 +43,9 @@ def _resolve(name_or_path: str | Path) -> tuple[str, str]:
             raise ProfileError(f"profile {label}: cannot be read ({getattr(err, 'strerror', None) or type(err).__name__})", param="profile") from None
     raise ProfileError(
         f"profile {label}: no such file and no bundled profile of that name "
-        f"(bundled: {', '.join(bundled_profiles())}; a file in this folder: ./NAME.yaml)"
-    , param="profile")
+        f"(bundled: {', '.join(bundled_profiles())}; a file in this folder: ./NAME.yaml)",
+        param="profile",
+    )
 
 
 def _yaml_children(node: yaml.Node) -> list[yaml.Node]:
@@ -53,7 +54,7 @@ def _yaml_children(node: yaml.Node) -> list[yaml.Node]:
     return list(node.value) if isinstance(node, yaml.SequenceNode) else []
 
 
-def _check_yaml_size(root: yaml.Node, source: str) -> None:
+def _check_yaml_size(root: yaml.Node, source: str, param: str | None = None) -> None:
     """Refuse a document whose aliases expand past MAX_YAML_NODES values (a "billion laughs"),
     that nests deeper than MAX_YAML_DEPTH, or that refers to itself; before anything is built."""
     size: dict[int, int] = {}
@@ -66,31 +67,32 @@ def _check_yaml_size(root: yaml.Node, source: str) -> None:
             open_nodes.discard(key)
             size[key] = 1 + sum(size[id(c)] for c in _yaml_children(node))
             if size[key] > MAX_YAML_NODES:
-                raise ProfileError(f"{source}: expands to more than {MAX_YAML_NODES:,} values (through its aliases); not a profile")
+                raise ProfileError(f"{source}: expands to more than {MAX_YAML_NODES:,} values (through its aliases); not a profile", param=param)
         elif key in open_nodes:
-            raise ProfileError(f"{source}: an alias refers to a value that contains it; not allowed")
+            raise ProfileError(f"{source}: an alias refers to a value that contains it; not allowed", param=param)
         elif key not in size:
             if depth > MAX_YAML_DEPTH:
-                raise ProfileError(f"{source}: nested deeper than {MAX_YAML_DEPTH} levels; not a profile")
+                raise ProfileError(f"{source}: nested deeper than {MAX_YAML_DEPTH} levels; not a profile", param=param)
             open_nodes.add(key)
             stack.append((node, depth, True))
             stack.extend((c, depth + 1, False) for c in _yaml_children(node))
 
 
-def read_yaml(text: str, source: str) -> Any:
+def read_yaml(text: str, source: str, param: str | None = None) -> Any:
     """yaml.safe_load within bounds (size, alias expansion, nesting), for profiles and --set values;
-    a bound crossed is a ProfileError naming `source`, malformed YAML is yaml.YAMLError."""
+    a bound crossed is a ProfileError naming `source` (and `param`, the argument that gave the
+    text), malformed YAML is yaml.YAMLError."""
     if len(text) > MAX_PROFILE_BYTES:
-        raise ProfileError(f"{source}: larger than {MAX_PROFILE_BYTES:,} characters, too large for a profile")
+        raise ProfileError(f"{source}: larger than {MAX_PROFILE_BYTES:,} characters, too large for a profile", param=param)
     loader = yaml.SafeLoader(text)
     try:
         node = loader.get_single_node()
         if node is None:
             return None
-        _check_yaml_size(node, source)
+        _check_yaml_size(node, source, param)
         return loader.construct_document(node)
     except RecursionError:
-        raise ProfileError(f"{source}: nested deeper than {MAX_YAML_DEPTH} levels; not a profile") from None
+        raise ProfileError(f"{source}: nested deeper than {MAX_YAML_DEPTH} levels; not a profile", param=param) from None
     finally:
         loader.dispose()
 
@@ -102,7 +104,7 @@ def parse_override(item: str) -> tuple[str, Any]:
     key, _, raw = item.partition("=")
     key = key.strip()
     try:
-        value = read_yaml(raw, f"override {shown(key, quote=False)}") if raw.strip() else ""
+        value = read_yaml(raw, f"override {shown(key, quote=False)}", "override") if raw.strip() else ""
     except yaml.YAMLError:
         value = raw
     return key, value
@@ -207,7 +209,7 @@ def profile_from_dict(data: Mapping[str, Any], source: str = "custom") -> Profil
     try:
         return Profile.model_validate(data)
     except ValidationError as err:
-        raise ProfileError(_describe(err, data, source)) from None
+        raise ProfileError(_describe(err, data, source), param="profile") from None
 
 
 def load_profile(name_or_path: str | Path | Profile | None = None, overrides: Mapping[str, Any] | None = None) -> Profile:
@@ -221,15 +223,15 @@ def load_profile(name_or_path: str | Path | Profile | None = None, overrides: Ma
     source, text = _resolve(name_or_path)
     label = f"profile {shown(source, quote=False)}"
     try:
-        data = read_yaml(text, label)
+        data = read_yaml(text, label, "profile")
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ProfileError(f"{label}: not valid YAML{where}") from None
+        raise ProfileError(f"{label}: not valid YAML{where}", param="profile") from None
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ProfileError(f"{label}: expected a mapping of keys at the top level, got {type(data).__name__}")
+        raise ProfileError(f"{label}: expected a mapping of keys at the top level, got {type(data).__name__}", param="profile")
     data.pop("name", None)
     if overrides:
         data = _apply_overrides(data, overrides, source)

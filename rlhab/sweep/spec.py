@@ -83,7 +83,7 @@ def parse_grid_item(item: str) -> tuple[str, list[Any]]:
     key, sep, raw = item.partition("=")
     key = key.strip()
     try:
-        values = read_yaml(f"[{raw}]", f"grid {shown(key, quote=False)}") if sep and key else None
+        values = read_yaml(f"[{raw}]", f"grid {shown(key, quote=False)}", "grid") if sep and key else None
     except yaml.YAMLError:
         values = None
     if not isinstance(values, list) or not values:
