@@ -7,7 +7,6 @@ from typing import Optional
 
 import typer
 
-from rlhab.baseline import run_baseline
 from rlhab.profile import DEFAULT_BATCH, DEFAULT_EPISODES, DEFAULT_GRID_KM
 from rlhab.cli.common import (
     ProfileOpt,
@@ -25,7 +24,7 @@ from rlhab.cli.common import (
 
 def register(app: typer.Typer) -> None:
     @app.command()
-    @guarded
+    @guarded(params={"out_dir": "out", "override": "set_"})  # the job's names that are not the flags'
     def baseline(
         profile: str = ProfileOpt,
         set_: Optional[list[str]] = SetOpt,
@@ -39,6 +38,8 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Voronoi partition + Lloyd's relaxation waypoints with forecast-only altitude control (greedy or lookahead)."""
         from rich.progress import Progress
+
+        from rlhab.jobs.baseline import run_baseline  # the jobs package imports torch: not for `rlhab --help`
 
         sets = [*(set_ or []), *([f"baseline.controller={controller}"] if controller is not None else [])]
         prof = load_profile_cli(profile, sets)
@@ -54,7 +55,7 @@ def register(app: typer.Typer) -> None:
 
             try:
                 result = run_baseline(
-                    prof, episodes, seed, out, batch_size, grid_km,
+                    profile=prof, episodes=episodes, seed=seed, out_dir=out, batch_size=batch_size, grid_km=grid_km,
                     progress=lambda k: bar.advance(task, k), started=started,
                 )
             except KeyboardInterrupt:

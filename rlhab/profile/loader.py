@@ -36,14 +36,15 @@ def _resolve(name_or_path: str | Path) -> tuple[str, str]:
     if text_name and path.is_file():
         try:
             if path.stat().st_size > MAX_PROFILE_BYTES:
-                raise ProfileError(f"profile {label}: larger than {MAX_PROFILE_BYTES:,} bytes, too large for a profile")
+                raise ProfileError(f"profile {label}: larger than {MAX_PROFILE_BYTES:,} bytes, too large for a profile", param="profile")
             with open(path, encoding="utf-8") as fh:
                 return text_name, fh.read(MAX_PROFILE_BYTES + 1)
         except (OSError, UnicodeDecodeError) as err:
-            raise ProfileError(f"profile {label}: cannot be read ({getattr(err, 'strerror', None) or type(err).__name__})") from None
+            raise ProfileError(f"profile {label}: cannot be read ({getattr(err, 'strerror', None) or type(err).__name__})", param="profile") from None
     raise ProfileError(
         f"profile {label}: no such file and no bundled profile of that name "
-        f"(bundled: {', '.join(bundled_profiles())}; a file in this folder: ./NAME.yaml)"
+        f"(bundled: {', '.join(bundled_profiles())}; a file in this folder: ./NAME.yaml)",
+        param="profile",
     )
 
 
@@ -53,7 +54,7 @@ def _yaml_children(node: yaml.Node) -> list[yaml.Node]:
     return list(node.value) if isinstance(node, yaml.SequenceNode) else []
 
 
-def _check_yaml_size(root: yaml.Node, source: str) -> None:
+def _check_yaml_size(root: yaml.Node, source: str, param: str | None = None) -> None:
     """Refuse a document whose aliases expand past MAX_YAML_NODES values (a "billion laughs"),
     that nests deeper than MAX_YAML_DEPTH, or that refers to itself; before anything is built."""
     size: dict[int, int] = {}
@@ -66,31 +67,32 @@ def _check_yaml_size(root: yaml.Node, source: str) -> None:
             open_nodes.discard(key)
             size[key] = 1 + sum(size[id(c)] for c in _yaml_children(node))
             if size[key] > MAX_YAML_NODES:
-                raise ProfileError(f"{source}: expands to more than {MAX_YAML_NODES:,} values (through its aliases); not a profile")
+                raise ProfileError(f"{source}: expands to more than {MAX_YAML_NODES:,} values (through its aliases); not a profile", param=param)
         elif key in open_nodes:
-            raise ProfileError(f"{source}: an alias refers to a value that contains it; not allowed")
+            raise ProfileError(f"{source}: an alias refers to a value that contains it; not allowed", param=param)
         elif key not in size:
             if depth > MAX_YAML_DEPTH:
-                raise ProfileError(f"{source}: nested deeper than {MAX_YAML_DEPTH} levels; not a profile")
+                raise ProfileError(f"{source}: nested deeper than {MAX_YAML_DEPTH} levels; not a profile", param=param)
             open_nodes.add(key)
             stack.append((node, depth, True))
             stack.extend((c, depth + 1, False) for c in _yaml_children(node))
 
 
-def read_yaml(text: str, source: str) -> Any:
+def read_yaml(text: str, source: str, param: str | None = None) -> Any:
     """yaml.safe_load within bounds (size, alias expansion, nesting), for profiles and --set values;
-    a bound crossed is a ProfileError naming `source`, malformed YAML is yaml.YAMLError."""
+    a bound crossed is a ProfileError naming `source` (and `param`, the argument that gave the
+    text), malformed YAML is yaml.YAMLError."""
     if len(text) > MAX_PROFILE_BYTES:
-        raise ProfileError(f"{source}: larger than {MAX_PROFILE_BYTES:,} characters, too large for a profile")
+        raise ProfileError(f"{source}: larger than {MAX_PROFILE_BYTES:,} characters, too large for a profile", param=param)
     loader = yaml.SafeLoader(text)
     try:
         node = loader.get_single_node()
         if node is None:
             return None
-        _check_yaml_size(node, source)
+        _check_yaml_size(node, source, param)
         return loader.construct_document(node)
     except RecursionError:
-        raise ProfileError(f"{source}: nested deeper than {MAX_YAML_DEPTH} levels; not a profile") from None
+        raise ProfileError(f"{source}: nested deeper than {MAX_YAML_DEPTH} levels; not a profile", param=param) from None
     finally:
         loader.dispose()
 
@@ -102,7 +104,7 @@ def parse_override(item: str) -> tuple[str, Any]:
     key, _, raw = item.partition("=")
     key = key.strip()
     try:
-        value = read_yaml(raw, f"override {shown(key, quote=False)}") if raw.strip() else ""
+        value = read_yaml(raw, f"override {shown(key, quote=False)}", "override") if raw.strip() else ""
     except yaml.YAMLError:
         value = raw
     return key, value
@@ -114,7 +116,7 @@ def _apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any], source:
     for dotted, value in overrides.items():
         parts = dotted.split(".")
         if not all(parts):
-            raise ProfileError(f"profile {source}: override key {shown(dotted)} is empty or has an empty part (e.g. episode.steps)")
+            raise ProfileError(f"profile {source}: override key {shown(dotted)} is empty or has an empty part (e.g. episode.steps)", param="profile")
         node = data
         for depth, part in enumerate(parts[:-1]):
             child = node.get(part)
@@ -122,7 +124,7 @@ def _apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any], source:
                 child = node[part] = {}
             if not isinstance(child, dict):
                 where = ".".join(parts[: depth + 1])
-                raise ProfileError(f"profile {source}: override {shown(dotted, quote=False)}: {shown(where, quote=False)} is not a section")
+                raise ProfileError(f"profile {source}: override {shown(dotted, quote=False)}: {shown(where, quote=False)} is not a section", param="profile")
             node = child
         node[parts[-1]] = value
     return data
@@ -201,13 +203,13 @@ def _describe(err: ValidationError, data: Mapping[str, Any], source: str) -> str
 def profile_from_dict(data: Mapping[str, Any], source: str = "custom") -> Profile:
     """Validate a dict (as read from YAML) into a Profile, or raise ProfileError."""
     if not isinstance(data, Mapping):
-        raise ProfileError(f"profile {shown(source, quote=False)}: expected a mapping of keys at the top level, got {type(data).__name__}")
+        raise ProfileError(f"profile {shown(source, quote=False)}: expected a mapping of keys at the top level, got {type(data).__name__}", param="profile")
     data = dict(data)
     data.setdefault("name", source)
     try:
         return Profile.model_validate(data)
     except ValidationError as err:
-        raise ProfileError(_describe(err, data, source)) from None
+        raise ProfileError(_describe(err, data, source), param="profile") from None
 
 
 def load_profile(name_or_path: str | Path | Profile | None = None, overrides: Mapping[str, Any] | None = None) -> Profile:
@@ -221,15 +223,15 @@ def load_profile(name_or_path: str | Path | Profile | None = None, overrides: Ma
     source, text = _resolve(name_or_path)
     label = f"profile {shown(source, quote=False)}"
     try:
-        data = read_yaml(text, label)
+        data = read_yaml(text, label, "profile")
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ProfileError(f"{label}: not valid YAML{where}") from None
+        raise ProfileError(f"{label}: not valid YAML{where}", param="profile") from None
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ProfileError(f"{label}: expected a mapping of keys at the top level, got {type(data).__name__}")
+        raise ProfileError(f"{label}: expected a mapping of keys at the top level, got {type(data).__name__}", param="profile")
     data.pop("name", None)
     if overrides:
         data = _apply_overrides(data, overrides, source)
