@@ -134,7 +134,7 @@ def test_ctrl_c_says_how_to_resume(shared_winds, tmp_path, monkeypatch):
         started(tmp_path / "runs" / "baseline" / "six_agents-x", episodes * profile.episode.steps)
         raise KeyboardInterrupt
 
-    monkeypatch.setattr("rlhab.cli.baseline.run_baseline", interrupted)
+    monkeypatch.setattr("rlhab.baseline.run_baseline", interrupted)  # the command imports it when it runs
     result = CliRunner().invoke(app, ["baseline", *TINY_SETS])
     assert result.exit_code == 130
     assert f"--out {tmp_path / 'runs' / 'baseline' / 'six_agents-x'}" in result.output.replace("\n", "")

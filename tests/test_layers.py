@@ -27,7 +27,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("rlhab.marl.networks", "rlhab.marl.replay", "rlhab.marl.vec", "rlhab.marl.qmix", "rlhab.marl.policy", "rlhab.marl.generic", "rlhab.marl"),
     ("rlhab.integrations.torchrl", "rlhab.integrations"),
     ("rlhab.runs",),
-    ("rlhab.baseline", "rlhab.marl.run", "rlhab.marl.evaluate", "rlhab.integrations.benchmarl", "rlhab.integrations.benchmarl_run"),
+    ("rlhab.baseline", "rlhab.marl.run", "rlhab.marl.evaluate", "rlhab.marl.value", "rlhab.integrations.benchmarl", "rlhab.integrations.benchmarl_run"),
     ("rlhab.report", "rlhab.bench", "rlhab.sweep", "rlhab.integrations.bench"),
     ("rlhab.cli",),
     ("rlhab",),

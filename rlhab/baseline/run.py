@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Callable
 
 from rlhab.controllers import make_controller
+from rlhab.marl.value import load_value_run
 from rlhab.metrics import DEFAULT_GRID_KM, check_grid_km, episode_metrics, summarize_rows
 from rlhab.profile import MAX_BATCH, MAX_EPISODES, check_int, check_seed
 from rlhab.rollout import rollout
@@ -48,6 +49,7 @@ def run_baseline(
     check_grid_km(grid_km, profile.region.coverage_radius_km)
     seed = check_seed(profile.seed if seed is None else seed)
     out_dir = check_out_dir(out_dir)
+    value = load_value_run(profile)  # baseline.lookahead.value, checked before any episode is flown
     command = {"profile_sha256": profile_digest(profile), "seed": seed, "episodes": episodes, "grid_km": float(grid_km)}
     check_claim(out_dir, "baseline", command, "out_dir")  # refused before the winds are read
     store = store or Store.default()
@@ -58,9 +60,9 @@ def run_baseline(
         if started is not None:
             started(run_dir, episodes * profile.episode.steps)
         t0 = time.perf_counter()
-        controller = make_controller(profile.baseline.controller, profile)
+        controller = make_controller(profile.baseline.controller, profile, **value.controller_kwargs())
         traj = rollout(profile, winds, controller, seed, range(episodes), batch_size, progress, checkpoint_dir=partial_dir(run_dir))
         rows = episode_metrics(traj, profile, grid_km)
         wall_s = time.perf_counter() - t0
-        write_run(run_dir, "baseline", controller.name, profile, traj, rows, {"grid_km": float(grid_km), "wall_s": round(wall_s, 3)})
+        write_run(run_dir, "baseline", controller.name, profile, traj, rows, {"grid_km": float(grid_km), "wall_s": round(wall_s, 3), **value.meta})
     return BaselineResult(run_dir=run_dir, rows=rows, summary=summarize_rows(rows), wall_s=wall_s)

@@ -7,7 +7,6 @@ from typing import Optional
 
 import typer
 
-from rlhab.baseline import run_baseline
 from rlhab.cli.common import (
     ProfileOpt,
     SetOpt,
@@ -38,6 +37,8 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Voronoi partition + Lloyd's relaxation waypoints with forecast-only altitude control (greedy or lookahead)."""
         from rich.progress import Progress
+
+        from rlhab.baseline import run_baseline  # imports torch (baseline.lookahead.value's networks): not for `rlhab --help`
 
         sets = [*(set_ or []), *([f"baseline.controller={controller}"] if controller is not None else [])]
         prof = load_profile_cli(profile, sets)

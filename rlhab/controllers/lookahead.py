@@ -28,6 +28,12 @@ chunks (each slice with candidate 0, which the team objective scores against): t
                they fly now (candidate 0), minus OUTSIDE_WEIGHT * (km beyond the region) / R
     both       minus OUTSIDE_WEIGHT for every step predicted inside a no-fly zone
 
+With a learned value (`baseline.lookahead.value`, the hybrid: `rlhab.controllers.value`) each
+candidate's score also gains H x value_weight x V, V the learned team value of the team at the
+plans' end in per-step reward (Q_tot (1 - gamma) / (reward_scale decision steps)): the score is a
+sum over the H planning steps, H times their average, so this adds value_weight x V to the average.
+Its run folders record the controller as ``lookahead+value``.
+
 The best plan is then flown with greedy's rule (climb or sink toward the target in force,
 maintain within ``baseline.altitude_tolerance_km``); ties keep the plan flown. It reads only
 the forecast-only view and uses no random numbers, so runs are reproducible and do not depend
@@ -41,6 +47,7 @@ import itertools
 import numpy as np
 
 from rlhab.controllers.greedy import VoronoiController, action_toward, heading_miss_rad
+from rlhab.controllers.value import PlanEndValue, TeamValue
 from rlhab.regions import build_region
 from rlhab.observe import Observed
 from rlhab.profile.limits import plan_chunks
@@ -52,12 +59,19 @@ OUTSIDE_WEIGHT = 1.0  # a step predicted outside the circle costs as much as bei
 
 
 class LookaheadController:
-    """The receding-horizon planner (registered as ``lookahead``); settings: ``baseline.lookahead``."""
+    """The receding-horizon planner (registered as ``lookahead``); settings: ``baseline.lookahead``.
+
+    `value`: the learned team value the job built from ``baseline.lookahead.value``
+    (`rlhab.marl.value`); None flies the plain planner."""
 
     name = "lookahead"
 
-    def __init__(self, profile):
+    def __init__(self, profile, value: TeamValue | None = None):
         cfg = profile.baseline.lookahead
+        self.end_value = None if value is None else PlanEndValue(value, profile, cfg.value_weight)
+        if value is not None:
+            self.name = "lookahead+value"  # apart from the plain planner's runs and the policy's
+            self.fingerprint = value.fingerprint  # rollout's resume key: another checkpoint never reuses batches
         self.greedy = VoronoiController(profile)  # its waypoints and its tolerance
         self.objective = cfg.objective
         self.interval_steps = cfg.replan_interval_steps
@@ -162,10 +176,14 @@ class LookaheadController:
         return out
 
     def _scores(self, view: ForecastView, plans: np.ndarray, waypoints: np.ndarray) -> np.ndarray:
-        """[E, A, C] the score of plans [E, A, C, H], summed over the planning steps."""
+        """[E, A, C] the score of plans [E, A, C, H], summed over the planning steps (plus H times
+        the learned value at their end, with a value)."""
         score = np.zeros(plans.shape[:3])
-        for x, y in predict(view, plans, self.plan_step_s):
+        for x, y, alt in tracks(view, plans, self.plan_step_s):
             score += self._score(x, y, waypoints)
+        if self.end_value is not None:
+            end_s = view.time_s + self.horizon_steps * self.plan_step_s
+            score += self.horizon_steps * self.end_value(view, x, y, alt, end_s)
         return score
 
     def _score(self, x: np.ndarray, y: np.ndarray, waypoints: np.ndarray) -> np.ndarray:
@@ -204,6 +222,12 @@ class LookaheadController:
 def predict(view: ForecastView, plans: np.ndarray, dt_s: float):
     """Positions (x_km, y_km) [E, A, C] after each planning step of `dt_s` seconds, for balloons
     [E, A] of `view` flying plans [E, A, C, H] (a target altitude per step)."""
+    for x, y, _ in tracks(view, plans, dt_s):
+        yield x, y
+
+
+def tracks(view: ForecastView, plans: np.ndarray, dt_s: float):
+    """(x_km, y_km, alt_km) [E, A, C] after each planning step: `predict` with the altitudes."""
     E, A, C, H = plans.shape
     up_km = view.rate_mean_mps[ASCEND] * dt_s / 1000.0
     down_km = view.rate_mean_mps[DESCEND] * dt_s / 1000.0
@@ -219,7 +243,7 @@ def predict(view: ForecastView, plans: np.ndarray, dt_s: float):
         x, y = x + k2x * dt_s, y + k2y * dt_s
         alt = alt + np.clip(dz, down_km, up_km)
         t = t + dt_s
-        yield x, y
+        yield x, y, alt
 
 
 def _subset(view: ForecastView, rows: np.ndarray) -> ForecastView:

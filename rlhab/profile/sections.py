@@ -238,6 +238,29 @@ class LookaheadSection(_Section):
     altitudes: int = Field(6, ge=2, le=64, description="target altitudes per segment, evenly spaced over the band (plans: altitudes ** segments + 3)")
     plan_step_s: float = Field(600.0, gt=0.0, le=3600.0, description="time step of the planning model")
     objective: Literal["waypoint", "team"] = "waypoint"
+    # the hybrid (`rlhab.controllers.value`); at their defaults they are not written, so profile.yaml stays as it was
+    value: str = Field("none", min_length=1, description="none, or a `rlhab train` run folder (QMIX or VDN) whose learned team value at each plan's end is added to its score")
+    value_weight: float = Field(1.0, ge=0.0, le=1e6, description="weight of the learned value (per-step reward units, as the score's per-step average)")
+
+    @field_validator("value_weight")
+    @classmethod
+    def _weighted(cls, v: float, info: ValidationInfo) -> float:
+        if v != cls.model_fields["value_weight"].default and info.data.get("value", "none") == "none":
+            raise ValueError("needs baseline.lookahead.value (a `rlhab train` run folder): with value none there is no value to weigh")
+        return v
+
+    @model_serializer(mode="wrap")
+    def _no_value(self, handler):
+        """The value keys are written only where they differ from their defaults (byte-identical profile.yaml)."""
+        data = handler(self)
+        for key in ("value", "value_weight"):
+            if key in data and data[key] == type(self).model_fields[key].default:
+                data.pop(key)
+        return data
+
+    def valued(self) -> bool:
+        """Whether plans are scored with a learned value (`value` names a run folder)."""
+        return self.value != "none"
 
     @model_validator(mode="after")
     def _size(self) -> "LookaheadSection":
@@ -269,6 +292,12 @@ class BaselineSection(_Section):
     reassign_interval_steps: int = Field(10, ge=1, le=1_000_000, description="steps between waypoint re-assignments")
     hysteresis_deg: float = Field(15.0, ge=0.0, le=180.0, description="a new target altitude must head this much better")
     altitude_tolerance_km: float = Field(0.15, ge=0.0, le=60.0, description="maintain when this close to the target altitude")
+
+    @model_validator(mode="after")
+    def _value_plans(self) -> "BaselineSection":
+        if self.lookahead.valued() and self.controller != "lookahead":
+            raise ValueError(f"baseline.lookahead.value needs baseline.controller lookahead (controller {self.controller} makes no plans to score)")
+        return self
 
 
 class Profile(_Section):
