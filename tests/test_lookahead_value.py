@@ -192,3 +192,9 @@ def test_keys_that_need_another_are_refused(shared_winds, trained, tmp_path):
     assert result.exit_code == 2 and "needs baseline.controller lookahead" in result.output
     with pytest.raises(Exception, match="value_weight"):
         load_profile(tiny_profile(), {"baseline.lookahead.value_weight": -1.0})
+
+
+def test_an_independent_learners_run_has_no_team_value(shared_winds, tmp_path, winds6):
+    run = tmp_path / "iql"
+    train_run(tiny_profile(**{"qmix.mixer": "none"}), out=run, winds=winds6)
+    _refused(_baseline(tmp_path, f"baseline.lookahead.value={run}"), tmp_path, "one value per balloon")

@@ -40,8 +40,14 @@ class QMIXTeamValue:
         learner.load_state_dict(sd["learner"])
         self.agent, self.mixer = learner.agent.eval(), learner.mixer.eval()
         self.layout = layout_of(cfg.agent_net)
+        self.n_agents, self.state_size = spec["n_agents"], spec["state_size"]
         self.gamma, self.reward_scale, self.decision_steps = float(cfg.gamma), float(cfg.reward_scale), int(cfg.decision_interval_steps)
         self.fingerprint = fingerprint
+
+    def one_per_team(self) -> bool:
+        """Whether the mixer gives one value per team (qmix, vdn), not one per balloon (none)."""
+        with torch.no_grad():
+            return self.mixer(torch.zeros(1, self.n_agents), torch.zeros(1, self.state_size)).shape[-1] == 1
 
     def __call__(self, obs: np.ndarray, state: np.ndarray) -> np.ndarray:
         """obs [B, A, D], state [B, S] -> Q_tot [B] (float64)."""
@@ -68,8 +74,8 @@ def _bad(path, why: str) -> RlhabError:
 
 
 def load_value_run(profile) -> ValueRun:
-    """The value `profile`'s ``baseline.lookahead.value`` names, checked: a folder of a finished or
-    running `rlhab train` run of rlhab's QMIX or VDN with a best.pt whose network reads this profile's
+    """The value `profile`'s ``baseline.lookahead.value`` names, checked: a `rlhab train` run folder
+    (its run.json) of rlhab's QMIX or VDN with a best.pt whose network reads this profile's
     observations, trained on the same observation, region, episode, dynamics and reward."""
     given = profile.baseline.lookahead.value
     if not profile.baseline.lookahead.valued():
@@ -88,9 +94,6 @@ def load_value_run(profile) -> ValueRun:
         sd = load_checkpoint(ck_path)
     except RlhabError as err:
         raise _bad(given, str(err)) from None
-    mixer = sd["config"].get("mixer", "qmix")
-    if mixer not in ("qmix", "vdn"):
-        raise _bad(given, f"a qmix.mixer {mixer} run learns one value per balloon, no team value: use a run with qmix.mixer qmix or vdn")
     trained = read_profile(path)
     differ = profile_differences(trained, profile)
     if differ:
@@ -102,9 +105,12 @@ def load_value_run(profile) -> ValueRun:
         raise _bad(given, str(err).removeprefix(f"train_dir {path}: ")) from None
     set_torch_threads(1)  # small batched forwards: more threads only contend with other processes
     sha = sha256_file(ck_path)
+    value = QMIXTeamValue(sd, sha)
+    if not value.one_per_team():
+        raise _bad(given, f"a qmix.mixer {sd['config'].get('mixer')} run learns one value per balloon, no team value: use a run with qmix.mixer qmix or vdn")
     meta = {"value_run": str(path.resolve()), "value_checkpoint_sha256": sha, "value_weight": profile.baseline.lookahead.value_weight,
             "value_env_steps": int(sd["counters"]["env_steps"])}  # fmt: skip
-    return ValueRun(value=QMIXTeamValue(sd, sha), meta=meta)
+    return ValueRun(value=value, meta=meta)
 
 
 def profile_differences(trained, profile) -> list[tuple[str, object, object]]:
