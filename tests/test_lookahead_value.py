@@ -198,3 +198,12 @@ def test_an_independent_learners_run_has_no_team_value(shared_winds, tmp_path, w
     run = tmp_path / "iql"
     train_run(tiny_profile(**{"qmix.mixer": "none"}), out=run, winds=winds6)
     _refused(_baseline(tmp_path, f"baseline.lookahead.value={run}"), tmp_path, "one value per balloon")
+
+
+def test_a_set_policy_of_the_waypoint_observation_values_plans_too(tmp_path, winds6):
+    run, kind = tmp_path / "set-waypoint", {"qmix.agent_net": "set", "observation.kind": "waypoint"}
+    train_run(tiny_profile(**kind), out=run, winds=winds6)
+    plain = _fly(tiny_profile(**PLANNED, **kind), winds6)
+    for weight, same in ((0.0, True), (1000.0, False)):
+        valued = _valued(run, weight, **kind)
+        assert np.array_equal(_fly(valued, winds6, load_value_run(valued).value), plain) is same
