@@ -29,7 +29,7 @@ def untrained_qmix(profile, seed: int = 0):
     """`rlhab evaluate`'s controller around rlhab's QMIX agent network, seeded and untrained."""
     import torch
 
-    from rlhab.controllers.policy import QMIXController
+    from rlhab.controllers.learned import QMIXController
     from rlhab.marl.networks import AgentNet
     from rlhab.marl.policy import QMIXPolicy
 

@@ -317,7 +317,7 @@ def test_one_baseline_run_reads_its_geojson_once_and_builds_its_region_once(sour
     controller and the metrics; nothing parses the outline or the zones again while it runs."""
     import rlhab.regions as regions
     import rlhab.regions.parse as parse
-    from rlhab.baseline import run_baseline
+    from rlhab.jobs import run_baseline
     from rlhab.store import Store
 
     for cached in (regions.build_region, parse.outline_lonlat, parse.section_no_fly, parse.recorded_geometry, parse._read_record):
@@ -346,7 +346,7 @@ def test_one_baseline_run_reads_its_geojson_once_and_builds_its_region_once(sour
     profile = load_profile("new_mexico.yaml", sets)
     assert counts["built"] == 1 and counts["read"] == (source == "geojson")  # the profile's checks build it
     loaded = counts.copy()
-    result = run_baseline(profile, 2, out_dir=tmp_path / "run", store=Store(embedded_store_root))
+    result = run_baseline(profile=profile, episodes=2, out_dir=tmp_path / "run", store=Store(embedded_store_root))
     assert len(result.rows) == 2 and (tmp_path / "run" / "episodes.csv").is_file()
     assert counts == loaded  # the run built, read and parsed nothing again
     if source == "geojson":

@@ -15,10 +15,12 @@ def echo(value, limit: int = 100) -> str:
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
-def check_url(url: str, what: str, error: type[RlhabError] = RlhabError, shown: str | None = None) -> str:
+def check_url(url: str, what: str, error: type[RlhabError] = RlhabError, shown: str | None = None,
+              param: str | None = None) -> str:
     """`url` if it is http(s)://host..., else `error` saying which schemes are allowed.
 
-    `shown` is what the message prints instead of the url (e.g. with its secrets redacted).
+    `shown` is what the message prints instead of the url (e.g. with its secrets redacted); `param`
+    is the argument it came from, where it came from one (the CLI writes it as its flag).
     """
     try:
         parts = urllib.parse.urlsplit(str(url))
@@ -28,6 +30,7 @@ def check_url(url: str, what: str, error: type[RlhabError] = RlhabError, shown: 
     if parts is None or parts.scheme.lower() not in ALLOWED_SCHEMES or not host:
         raise error(
             f"{what} {echo(str(url) if shown is None else shown)!r} is not allowed: give an http:// or https:// URL "
-            "with a host, e.g. https://host/path"
+            "with a host, e.g. https://host/path",
+            param=param,
         )
     return str(url)

@@ -367,7 +367,7 @@ def download_station_files(
     """
     import requests
 
-    check_url(base_url, "igra2_url", SondeDataError)
+    check_url(base_url, "igra2_url", SondeDataError, param="igra2_url")
     dest = Path(dest).expanduser()
     dest.mkdir(parents=True, exist_ok=True)
     say = log or (lambda msg: None)
