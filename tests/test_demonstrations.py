@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 from rlhab.cli.main import app
 from rlhab.controllers import make_controller
 import rlhab.marl.demos as demos
-from rlhab.marl.demos import fly_demonstrations, large_margin_loss, margin_weights, pretrain
+from rlhab.marl.demos import CloneSet, _demo_env, dagger, fly_demonstrations, large_margin_loss, margin_weights, pretrain
 from rlhab.marl.qmix import QMIXConfig, Trainer
 from rlhab.marl.replay import DEMO, ReplayBuffer
 from rlhab.jobs import run_train
@@ -49,6 +49,11 @@ def _trainer(profile, winds, **changes) -> Trainer:
         # 2,880-step episodes of 10-step decisions: 288 rows each; 1,000 rows hold 3 episodes with room to spare
         ({"qmix.buffer_size": 1000, "qmix.demonstrations": "greedy", "qmix.demonstration_episodes": 4},
          ["qmix.demonstration_episodes = 4", "1,152 transitions", "qmix.buffer_size (1,000)", "at most 3 episodes"]),
+        ({"qmix.demonstrations": "greedy", "qmix.dagger_rounds": 2}, ["qmix.dagger_rounds", "needs qmix.bc_pretrain_updates above 0"]),
+        ({"qmix.demonstrations": "greedy", "qmix.bc_pretrain_updates": 5, "qmix.dagger_rounds": 65}, ["qmix.dagger_rounds", "less than or equal to 64"]),
+        # 4 episodes of 288 rows, and 2 rounds of 4 more each: 3,456 labelled rows in a 3,000-row set
+        ({"qmix.buffer_size": 3000, "qmix.demonstrations": "greedy", "qmix.demonstration_episodes": 4, "qmix.bc_pretrain_updates": 5,
+          "qmix.dagger_rounds": 2}, ["qmix.dagger_rounds = 2", "3,456 decisions", "qmix.buffer_size (3,000)", "at most 1 rounds of 4 episodes"]),
         ({"qmix.demonstrations": "lookahead", "baseline.lookahead.replan_interval_steps": 25},
          ["qmix.demonstrations lookahead", "baseline.lookahead.replan_interval_steps = 25", "multiple of qmix.decision_interval_steps (10)"]),
     ],
@@ -203,6 +208,61 @@ def test_pretraining_on_greedy_demonstrations_makes_the_policy_fly_like_greedy(w
     assert all(torch.equal(target[k], online[k]) for k in online)
 
 
+def test_the_cloning_set_decodes_once_and_clones_exactly_as_decoding_each_batch(winds6):
+    """Decoding every demonstration row once (the cache) or each batch when drawn gives the same
+    updates to the last bit: the same rows, the same observations."""
+    sets = {**DEMO_SETS, "qmix.batch_size": 32, "qmix.bc_pretrain_updates": 30}
+    weights = []
+    for cache in (CloneSet.__init__.__defaults__[0], 0):
+        tr = _trainer(pins_profile(**sets), winds6)
+        fly_demonstrations(tr)
+        clones = CloneSet(tr, cache_bytes=cache)
+        assert (clones.obs is None) == (cache == 0)
+        pretrain(tr, 30, clones)
+        weights.append(tr.learner.agent.state_dict())
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+
+
+def test_dagger_labels_the_policys_own_states_with_the_controllers_actions(winds6):
+    """2 rounds after 4 greedy demonstrations: the policy flies episodes 4..7, then 8..11, of the
+    demonstration seed; every decision is labelled with greedy's action from where the policy
+    is, and the replay still holds the 192 demonstrations only (a label is not the action flown,
+    so no TD target is made from it). The first labelled decision of round 1 is greedy's on the
+    starts of episodes 4..7, computed here by hand."""
+    profile = pins_profile(**DEMO_SETS, **{"qmix.bc_pretrain_updates": 40, "qmix.dagger_rounds": 2})
+    tr = _trainer(profile, winds6, seed=3)
+    env = _demo_env(tr, tr.venv.sim)
+    fly_demonstrations(tr, env)
+    clones = CloneSet(tr)
+    pretrain(tr, 40, clones)
+    rounds = dagger(tr, env, clones)
+    assert [r["round"] for r in rounds] == [1, 2] and [r["rows"] for r in rounds] == [2 * 192, 3 * 192]
+    assert all(0.0 <= r["agreement"] <= 1.0 and 0.0 <= r["policy_group_twr"] <= 1.0 and r["pretrain_updates"] == 40 for r in rounds)
+    assert tr.replay.size == tr.replay.kept == 192 and env.state.episode.tolist() == list(range(12, 16))
+    obs, rows = clones.batch(np.arange(192, 196))
+    sim = Simulator(profile, winds6)
+    start = sim.reset(DEMO_SEED_OFFSET + 3, range(4, 8))
+    greedy = make_controller("greedy", profile)
+    greedy.reset(ForecastView.of(sim).at(start), None)
+    assert np.array_equal(rows["x_km"], start.x_km.astype(np.float32)) and rows[DEMO].all()
+    assert np.array_equal(rows["action"], greedy.act(ForecastView.of(sim).at(start), None))
+    assert np.array_equal(obs, tr.venv.decode(rows)[0])
+
+
+def test_dagger_makes_the_clone_agree_with_greedy_where_it_flies(winds6):
+    """Cloning greedy from 4 demonstrations, then 3 DAgger rounds: on the states the policy itself
+    reaches, it takes greedy's action more often round by round (measured: 0.18, 0.41, 0.55; chance
+    is 1/3: cloned on greedy's states alone, the policy strays to states it never saw labelled)."""
+    sets = {**DEMO_SETS, "qmix.batch_size": 64, "qmix.lr": 3e-3, "qmix.bc_pretrain_updates": 300, "qmix.dagger_rounds": 3}
+    tr = _trainer(pins_profile(**sets), winds6)
+    env = _demo_env(tr, tr.venv.sim)
+    fly_demonstrations(tr, env)
+    clones = CloneSet(tr)
+    pretrain(tr, 300, clones)
+    agreement = [r["agreement"] for r in dagger(tr, env, clones)]
+    assert agreement[0] < agreement[1] < agreement[2] and agreement[2] > agreement[0] + 0.2, agreement
+
+
 # ---- a run -----------------------------------------------------------------------------------------------------
 def test_a_run_with_demonstrations_records_them_and_resumes_without_flying_again(winds6, tmp_path, monkeypatch):
     profile = pins_profile(**DEMO_SETS, **{"qmix.demo_loss": "margin", "qmix.bc_pretrain_updates": 20, "qmix.total_steps": 960})
@@ -211,7 +271,10 @@ def test_a_run_with_demonstrations_records_them_and_resumes_without_flying_again
     assert meta["demonstrations"]["transitions"] == 192 and meta["demonstrations"]["pretrain_updates"] == 20
     assert meta["updates"] == (960 - 240 + 20) // 4  # from the step that reaches learning_starts on, 5 a step of 20; none for pre-training
     header = (run / "metrics.csv").read_text().splitlines()
-    assert all(r.split(",")[-1] != "" for r in header[1:])  # losses/demo_margin on every row
+    columns = header[0].split(",")
+    first = dict(zip(columns, header[1].split(",")))
+    assert first["env_steps"] == "0" and 0.0 <= float(first["eval/group_twr"]) <= 1.0  # the cloned policy, before any step
+    assert all(r.split(",")[-1] != "" for r in header[2:])  # losses/demo_margin on every training row
     monkeypatch.setattr(demos, "fly_demonstrations", lambda tr: pytest.fail("flown again on resume"))
     again = run_train(resume=run, steps=1200, winds=winds6)
     assert again.meta["demonstrations"] == meta["demonstrations"] and again.env_steps == 1200

@@ -397,6 +397,10 @@ def train(cfg: QMIXConfig, venv: VecEnv, callbacks: Callbacks | None = None, tra
     tr.interrupted = False
     if cfg.demonstrates() and tr.demonstrated is None:
         demonstrate(tr)  # the controller's episodes into replay and the pre-training, before the first step
+        if cfg.bc_pretrain_updates and cb.on_eval:  # the cloned policy: the learning curve's first point, and best.pt if nothing later beats it
+            tr.best_score = cb.on_eval(tr)
+            if cb.on_checkpoint:
+                cb.on_checkpoint(tr, True)
     with StopFlag() as stop:
         t0, wall0 = time.perf_counter(), tr.wall_s
         while tr.env_steps < cfg.total_steps and not stop.set:

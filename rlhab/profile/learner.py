@@ -20,7 +20,7 @@ def _on(switch) -> bool:
     return switch.on
 
 
-DEMO_KEYS = ("demonstrations", "demonstration_episodes", "demo_loss", "bc_pretrain_updates", "demo_margin", "demo_loss_weight")
+DEMO_KEYS = ("demonstrations", "demonstration_episodes", "demo_loss", "bc_pretrain_updates", "demo_margin", "demo_loss_weight", "dagger_rounds")
 
 
 class QMIXSection(_Section):
@@ -69,6 +69,7 @@ class QMIXSection(_Section):
     bc_pretrain_updates: int = Field(0, ge=0, le=10_000_000, description="behaviour-cloning updates before the first environment step: the margin loss alone on batches of demonstration rows")
     demo_margin: float = Field(0.8, gt=0.0, le=1000.0, description="the margin l(a_E, a) of every action a other than the demonstrated one (scaled Q units)")
     demo_loss_weight: float = Field(1.0, ge=0.0, le=1000.0, description="weight of the margin loss beside the TD loss")
+    dagger_rounds: int = Field(0, ge=0, le=64, description="DAgger rounds after the pre-training: the policy flies demonstration_episodes more episodes of the demonstration seed, the controller labels every decision, and bc_pretrain_updates more cloning updates run on all labelled rows")
 
     @field_validator("hidden_sizes")
     @classmethod
@@ -102,6 +103,13 @@ class QMIXSection(_Section):
             raise ValueError(f"needs qmix.demo_loss {DEMO_LOSSES.either(_on)}" + (" or qmix.bc_pretrain_updates" if info.field_name == "demo_margin" else ""))
         return v
 
+    @field_validator("dagger_rounds")
+    @classmethod
+    def _dagger(cls, v: int, info: ValidationInfo) -> int:
+        if v and not info.data.get("bc_pretrain_updates"):
+            raise ValueError("needs qmix.bc_pretrain_updates above 0 (each round clones the controller's labels with that many updates)")
+        return v
+
     @model_serializer(mode="wrap")
     def _no_demonstrations(self, handler):
         """The demonstration keys are written only where they differ from their defaults, so a run
@@ -111,6 +119,10 @@ class QMIXSection(_Section):
             if key in data and data[key] == type(self).model_fields[key].default:
                 data.pop(key)
         return data
+
+    def clone_rows(self, episode_steps: int) -> int:
+        """Rows behaviour cloning learns from at the end: the demonstrations and every DAgger round's."""
+        return self.demonstration_rows(episode_steps) * (1 + self.dagger_rounds)
 
     def demonstration_rows(self, episode_steps: int) -> int:
         """Replay rows the demonstrations take: one per decision of every demonstration episode."""

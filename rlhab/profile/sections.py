@@ -334,6 +334,12 @@ class Profile(_Section):
                 f"({self.episode.steps // q.decision_interval_steps} decisions an episode) must leave room in qmix.buffer_size "
                 f"({q.buffer_size:,}): at most {(q.buffer_size - 1) // max(self.episode.steps // q.decision_interval_steps, 1):,} episodes"
             )
+        if q.dagger_rounds and q.clone_rows(self.episode.steps) > q.buffer_size:
+            raise ValueError(
+                f"qmix.dagger_rounds = {q.dagger_rounds} is not allowed: with the demonstrations, its rounds label "
+                f"{q.clone_rows(self.episode.steps):,} decisions, and the cloning set holds at most qmix.buffer_size ({q.buffer_size:,}): "
+                f"at most {q.buffer_size // max(rows, 1) - 1} rounds of {q.demonstration_episodes} episodes"
+            )
         key = CONTROLLER_KINDS[q.demonstrations].replan_key if q.demonstrates() else None
         interval = (key, self.value(key)) if key else None
         if interval and interval[1] % q.decision_interval_steps:
