@@ -1,6 +1,6 @@
 # six_agents.yaml (the paper's six balloons over central New Mexico in July) with the learning
-# settings that flew best in our study (docs/demonstrations.md, "Measured": one seed, 100 k steps;
-# not yet shown to reach the planner). Every key marked "changed" differs from six_agents.yaml.
+# settings that flew best in our study (docs/results.md, "Cloning the planner with DAgger").
+# Every key marked "changed" differs from six_agents.yaml.
 # An overlay on the defaults (rlhab/profile/sections.py; docs/profiles.md): only what differs is
 # written here. `rlhab profile show six_agents_learned.yaml` prints the whole resolved profile.
 agents: 6
@@ -10,8 +10,14 @@ observation:
   kind: waypoint              # changed: each balloon sees its own Lloyd waypoint and signed wind angles to it (the paper's kind can only aim at the centre)
 
 qmix:
+  total_steps: 300000           # changed: after the clone, 300 k steps of fine-tuning (the curve is flat past 50 k)
   decision_interval_steps: 10   # as in six_agents.yaml: an action is held 10 minutes; paper: 1
+  epsilon_start: 0.1            # changed: exploration starts near the clone's own flight, not from random actions
+  epsilon_end: 0.02             # changed
+  epsilon_decay_steps: 200000   # changed
+  eval_interval_steps: 50000    # changed: six held-out evaluations; best.pt is the best of them and of the clone
   demonstrations: lookahead     # changed: the planner flies episodes of the training distribution into the replay first (never evaluation episodes)
-  demonstration_episodes: 64    # changed: 64 x 288 = 18,432 replay rows, kept all run; ~2 s of one core an episode to fly
+  demonstration_episodes: 64    # changed: 64 x 288 = 18,432 replay rows, kept all run; ~1-2 s of one core an episode to fly
   demo_loss: margin             # changed: DQfD's large-margin loss pulls each balloon's Q-values toward the planner's choice
-  bc_pretrain_updates: 1000     # changed: behaviour cloning on the demonstrations before the first step, so exploration starts from the planner's flight
+  bc_pretrain_updates: 3000     # changed: behaviour cloning on the demonstrations before the first step, and again in each DAgger round
+  dagger_rounds: 4              # changed: the clone flies 4 x 64 more episodes and the planner labels the states it reaches

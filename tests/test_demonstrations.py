@@ -249,6 +249,21 @@ def test_dagger_labels_the_policys_own_states_with_the_controllers_actions(winds
     assert np.array_equal(obs, tr.venv.decode(rows)[0])
 
 
+def test_dagger_in_the_set_layout_labels_only_balloons_present(winds6):
+    """A set policy over team sizes 2 and 3: each size's own controller labels its teams; a round's
+    rows carry the team sizes the margin loss reads, and the padded balloon's label stays 0."""
+    profile = pins_profile(**DEMO_SETS, **{"qmix.agent_net": "set", "qmix.train_agents": [2, 3], "qmix.bc_pretrain_updates": 5,
+                                           "qmix.dagger_rounds": 1})  # fmt: skip
+    tr = _trainer(profile, winds6)
+    env = _demo_env(tr, tr.venv.base)
+    fly_demonstrations(tr, env)
+    clones = CloneSet(tr)
+    (round1,) = dagger(tr, env, clones)
+    _, rows = clones.batch(np.arange(192, 384))
+    pairs = rows["team_size"] == 2
+    assert pairs.any() and (rows["action"][pairs, 2] == 0).all() and 0.0 <= round1["agreement"] <= 1.0
+
+
 def test_dagger_makes_the_clone_agree_with_greedy_where_it_flies(winds6):
     """Cloning greedy from 4 demonstrations, then 3 DAgger rounds: on the states the policy itself
     reaches, it takes greedy's action more often round by round (measured: 0.18, 0.41, 0.55; chance

@@ -49,12 +49,14 @@ def test_bundled_profile_has_the_papers_setup(name):
 
 # the resolved bundled profiles as 0.2.0 shipped them (every key written out): the overlays must
 # resolve to exactly these, so the pins and the run folders made with them still pair by digest
+# (the one profile changed since is marked)
 RESOLVED_0_2_0 = {  # name: (profile_digest, sha256 of repr(model_dump()))
     "eleven_agents.yaml": ("555e1db03db4e908537d0a473c3aedcfe5858a65e20b4a1c2c031b7c48220b39", "d0c52b777b4d6b50c04fbb239887d3f13384f013379370e96ce8474a219ea485"),
     "four_agents.yaml": ("2d28b2e10f0f757d6289ee27487693c1782747c611447a27aac5f5acb924cfda", "88270338549257b10cc4b3f90acfebc61a000620e347e85445034f5ec14773dd"),
     "new_mexico.yaml": ("e28d5e15c4d6dd5c2aaabdf40dee724b8fef8b06d42e17f099e71f77e382c91e", "efb70d9b2fa361d3620e30af216e20bbc7e05cef366d5a9aa8995d215a5b99a4"),
     "six_agents.yaml": ("9106d39876b4a9bd10d41e7a28b9d9e93dfe1c4577f6eaf5494570555f40beba", "58d4c6bdfc90019b788110f5dd4cf8267d49817d0b55a5b97db02f1775c7290a"),
-    "six_agents_learned.yaml": ("32dc8c8ecf5c32421ff3dc7c838834a815957d9bdc3946c1a49f73e324b3b976", "4c6ee51c593f4923ed51b7319742b48a790ceb57252aef20f225b62d27966642"),
+    # changed on purpose after 0.2.0: DAgger and a low-epsilon fine-tune (CHANGELOG, Unreleased); 0.2.0's was 32dc8c8e...
+    "six_agents_learned.yaml": ("0fcdb18856d66bd1b345ef61b28121b4406151aa8affc1e3aaea0ba9e7815b00", "911c8be7a6008e78afb55e5f655eb1a1f506d6b25796598cb824d547eb19baf1"),
 }  # fmt: skip
 
 
