@@ -19,3 +19,15 @@ def test_the_integration_says_which_extra_it_needs():
     code = BLOCK + "import rlhab.integrations.torchrl"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode != 0 and "rlhab[benchmarl]" in out.stderr, out.stderr[-2000:]
+
+
+def test_a_baseline_flight_never_imports_torch(tmp_path):
+    """`rlhab baseline` (greedy, no learned value) flies on numpy alone: torch's 2 s import is not paid."""
+    code = (
+        "import sys\nfrom typer.testing import CliRunner\nfrom rlhab.cli.main import app\n"
+        f"r = CliRunner().invoke(app, ['baseline', '--set', 'episode.steps=20', '--set', 'agents=2', '-n', '1', '--out', {str(tmp_path / 'run')!r}])\n"
+        "print(r.exit_code, 'torch' in sys.modules)"
+    )
+    env = {**__import__("os").environ, "RLHAB_HOME": str(tmp_path / "home")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env)
+    assert out.stdout.split() == ["0", "False"], out.stdout[-2000:] + out.stderr[-2000:]

@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import Callable
 
 from rlhab.controllers import make_controller
-from rlhab.jobs.value import load_value_run
 from rlhab.metrics import DEFAULT_GRID_KM, check_grid_km, episode_metrics, summarize_rows
 from rlhab.profile import DEFAULT_BATCH, MAX_BATCH, MAX_EPISODES, check_int, check_seed
 from rlhab.rollout import rollout
@@ -52,7 +51,7 @@ def run_baseline(
     check_grid_km(grid_km, profile.region.coverage_radius_km)
     seed = check_seed(profile.seed if seed is None else seed)
     out_dir = check_out_dir(out_dir)
-    value = load_value_run(profile)  # baseline.lookahead.value, checked before any episode is flown
+    value = _value_run(profile)  # baseline.lookahead.value, checked before any episode is flown
     command = {"profile_sha256": profile_digest(profile), "seed": seed, "episodes": episodes, "grid_km": float(grid_km)}
     check_claim(out_dir, "baseline", command, "out_dir")  # refused before the winds are read
     store = store or Store.default()
@@ -69,3 +68,25 @@ def run_baseline(
         wall_s = time.perf_counter() - t0
         write_run(run_dir, "baseline", controller.name, profile, traj, rows, {"grid_km": float(grid_km), "wall_s": round(wall_s, 3), **value.meta})
     return BaselineResult(run_dir=run_dir, rows=rows, summary=summarize_rows(rows), wall_s=wall_s)
+
+
+def _value_run(profile):
+    """`load_value_run`'s checked value; torch is imported only where the profile names a learned value."""
+    if not profile.baseline.lookahead.valued():
+        return _NO_VALUE
+    from rlhab.jobs.value import load_value_run
+
+    return load_value_run(profile)
+
+
+class _NoValue:
+    """`ValueRun()` (baseline.lookahead.value: none) without importing torch."""
+
+    meta: dict = {}
+
+    @staticmethod
+    def controller_kwargs() -> dict:
+        return {}
+
+
+_NO_VALUE = _NoValue()
