@@ -162,6 +162,12 @@ ALGORITHMS: Registry[AlgorithmKind] = Registry("algorithm", {
     **{name: AlgorithmKind(native=False) for name in ("mappo", "ippo", "masac", "isac", "qmix-benchmarl", "vdn-benchmarl", "iql-benchmarl")},
 })  # fmt: skip
 DEMO_LOSSES: Registry[Switch] = Registry("demo_loss", {"none": Switch(False), "margin": Switch(True)})
+# what a learned policy's action means (`rlhab.actions` builds them): a move held for the decision (the paper's),
+# or a target altitude the balloon steers to at every simulator step, as greedy and lookahead do
+ACTIONS: Registry[str] = Registry("action", {
+    "move": "descend, maintain or ascend, held for the decision",
+    "level": "one of qmix.action_levels target altitudes, or hold the altitude the decision starts at",
+})  # fmt: skip
 
 
 def recorded_name(controller: str) -> str:

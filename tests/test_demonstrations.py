@@ -20,7 +20,7 @@ from rlhab.jobs import run_train
 from rlhab.marl.set_vec import coverage_vec_env
 from rlhab.marl.vec import DEMO_SEED_OFFSET, EVAL_SEED_OFFSET, TRAIN_SEED_OFFSET
 from rlhab.profile import QMIXSection, load_profile
-from rlhab.profile.learner import DEMO_KEYS
+from rlhab.profile.learner import DEMO_KEYS, QUIET_KEYS
 from rlhab.sim import Simulator
 from rlhab.views import ForecastView
 from tiny import pins_profile
@@ -77,8 +77,8 @@ def test_without_demonstrations_the_profile_and_config_write_what_they_always_di
     """profile.yaml and run.json's config of a run without demonstrations hold none of the new keys,
     so they are byte for byte what they were; with demonstrations, the keys that differ from their defaults."""
     plain = load_profile("six_agents.yaml")
-    assert not set(DEMO_KEYS) & set(plain.to_dict()["qmix"]) and not set(DEMO_KEYS) & set(QMIXConfig().to_dict())
-    assert list(plain.to_dict()["qmix"]) == [k for k in QMIXSection.model_fields if k not in DEMO_KEYS]
+    assert not set(QUIET_KEYS) & set(plain.to_dict()["qmix"]) and not set(QUIET_KEYS) & set(QMIXConfig().to_dict())
+    assert list(plain.to_dict()["qmix"]) == [k for k in QMIXSection.model_fields if k not in QUIET_KEYS]
     shown = load_profile("six_agents.yaml", {"qmix.demonstrations": "lookahead", "qmix.demo_loss": "margin"}).to_dict()["qmix"]
     assert {k: shown[k] for k in DEMO_KEYS if k in shown} == {"demonstrations": "lookahead", "demo_loss": "margin"}
     again = load_profile("six_agents.yaml", {"qmix.demonstrations": "lookahead", "qmix.demo_loss": "margin"})

@@ -23,7 +23,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("rlhab.winds",),
     ("rlhab.sim", "rlhab.views"),
     ("rlhab.observe", "rlhab.observe_set", "rlhab.layouts", "rlhab.metrics", "rlhab.render"),
-    ("rlhab.controllers", "rlhab.rollout", "rlhab.env", "rlhab.baseline"),
+    ("rlhab.controllers", "rlhab.actions", "rlhab.rollout", "rlhab.env", "rlhab.baseline"),
     ("rlhab.marl.networks", "rlhab.marl.replay", "rlhab.marl.vec", "rlhab.marl.qmix", "rlhab.marl.policy", "rlhab.marl.generic", "rlhab.marl"),
     ("rlhab.integrations.torchrl", "rlhab.integrations"),
     ("rlhab.runs",),
@@ -34,8 +34,9 @@ LAYERS: list[tuple[str, ...]] = [
 ]
 
 # rlhab modules that a CLI module may import inside its command, because they pull in torch or
-# matplotlib and `rlhab --help` must stay fast; nothing else is imported inside a function
-LAZY_OK_IN = ("rlhab.cli",)
+# matplotlib and `rlhab --help` must stay fast, and the baseline job its learned-value loader (torch,
+# only for baseline.lookahead.value); nothing else is imported inside a function
+LAZY_OK_IN = ("rlhab.cli", "rlhab.jobs.baseline")
 
 
 def module_name(path: Path) -> str:

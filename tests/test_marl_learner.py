@@ -14,7 +14,7 @@ from rlhab.marl.schedules import linear_epsilon, linear_lr
 from rlhab.marl.replay import ReplayBuffer
 from rlhab.marl.vec import CoverageVecEnv, ParallelVecEnv, coverage_replay_fields
 from rlhab.profile import QMIXSection
-from rlhab.profile.learner import DEMO_KEYS
+from rlhab.profile.learner import QUIET_KEYS
 
 
 def _table_net(at_t, at_t1):
@@ -86,7 +86,7 @@ def test_config_is_the_profile_section_plus_seed_and_device():
     assert list(QMIXConfig.model_fields) == [*QMIXSection.model_fields, "seed", "device"]  # run.json's key order
     cfg, section = QMIXConfig(), QMIXSection()
     dumped = section.model_dump()  # the demonstration keys are written only where they differ from their defaults
-    assert {k: getattr(cfg, k) for k in dumped} == dumped and set(QMIXSection.model_fields) - set(dumped) == set(DEMO_KEYS)
+    assert {k: getattr(cfg, k) for k in dumped} == dumped and set(QMIXSection.model_fields) - set(dumped) == set(QUIET_KEYS)
     assert cfg.decision_interval_steps == section.decision_interval_steps == 1  # the one default (bundled profiles: 10)
     assert (cfg.seed, cfg.device) == (0, "cpu")
     assert [QMIXSection(mixer=m).mixer for m in MIXERS] == list(MIXERS)  # the profile takes the mixer registry's names

@@ -264,6 +264,9 @@ def train_benchmarl(*, profile: Profile | str | None = None, algorithm: str, set
         check_algorithm(algorithm)
         parsed = parse_settings(algorithm, dict(settings or {}))  # refused before any work
         profile = load_profile(profile)
+        if profile.qmix.action != "move":  # the native TorchRL env's actions are the simulator's moves
+            raise RlhabError(f"qmix.action {profile.qmix.action}: only rlhab's own QMIX (algorithm qmix) flies it; "
+                             f"algorithm {algorithm} flies moves (qmix.action move)", param="profile")  # fmt: skip
         seed = check_seed(profile.seed if seed is None else seed)
         steps, meta, restore = steps or profile.qmix.total_steps, None, None
         out_dir = check_out_dir(out_dir, "out_dir")

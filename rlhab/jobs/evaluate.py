@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from rlhab.actions import policy_actions
 from rlhab.choices import AGENT_NETS
 from rlhab.controllers.learned import QMIXController
 from rlhab.errors import RlhabError
@@ -92,7 +93,8 @@ def run_evaluate(
     with owned_folder(run_dir, "evaluate", command, "out_dir"):
         t0 = time.perf_counter()
         observe = rollout_observation(sd["config"].get("agent_net", "mlp"), profile)
-        controller = QMIXController(policy, ck_sha256, int(sd["config"].get("decision_interval_steps", 1)), observe)
+        actions = policy_actions(profile, sd["config"].get("action", "move"), sd["config"].get("action_levels"))
+        controller = QMIXController(policy, ck_sha256, int(sd["config"].get("decision_interval_steps", 1)), observe, actions)
         if actor:
             controller.name = sd["algorithm"]  # the report's name of the team's controller
         traj = rollout(profile, winds, controller, seed, range(episodes), batch_size, progress, checkpoint_dir=partial_dir(run_dir))

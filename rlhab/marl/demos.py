@@ -99,7 +99,9 @@ def _labelled_flight(trainer, env, controller: str, policy_flies: bool):
             if n not in controllers:
                 controllers[n] = make_controller(controller, profile)
                 controllers[n].reset(view, None)  # greedy and lookahead read the forecast-only view alone
-            labels[idx, :n] = controllers[n].act(view, None)  # the decision's first step; held for the decision
+            move = controllers[n].act(view, None)  # the decision's first step; held for the decision
+            # qmix.action level: the action nearest the controller's target altitude (a move: the move)
+            labels[idx, :n] = env.actions.label(controllers[n].extras().get("target_altitude_km"), view.alt_km, move)
             if policy_flies:
                 agree += int((policy[idx, :n] == labels[idx, :n]).sum())
                 asked += labels[idx, :n].size

@@ -21,6 +21,7 @@ from dataclasses import replace
 import numpy as np
 import torch
 
+from rlhab.actions import policy_actions
 from rlhab.errors import RlhabError
 from rlhab.layouts import LAYOUTS, layout_of
 from rlhab.marl.vec import CoverageVecEnv, EpisodeStats, VecStep, coverage_replay_fields
@@ -64,7 +65,8 @@ class SetCoverageVecEnv:
         self.base, self.seed, self.n_envs, self.decision_steps = sim, int(seed), int(n_envs), int(decision_steps)
         self.sizes = None if sizes is None else (int(sizes[0]), int(sizes[1]))
         self.n_agents = sim.n_agents if self.sizes is None else self.sizes[1]
-        self.n_actions, L, kind = 3, sim.profile.observation.levels, sim.profile.observation.kind
+        self.actions = policy_actions(sim.profile)  # qmix.action: what an action index means
+        self.n_actions, L, kind = self.actions.n, sim.profile.observation.levels, sim.profile.observation.kind
         self.obs_size, self.state_size = set_obs_size(L, self.n_agents, kind), set_state_size(L, self.n_agents, kind)
         self.agent_names = [f"balloon_{i}" for i in range(self.n_agents)]
         self.replay_fields = {**coverage_replay_fields(self.n_agents), "team_size": ((), np.dtype(np.int8))}
@@ -111,11 +113,12 @@ class SetCoverageVecEnv:
             rows["x_km"][idx, :n], rows["y_km"][idx, :n], rows["alt_km"][idx, :n] = s0.x_km, s0.y_km, s0.alt_km
             rows["time_s"][idx] = s0.time_s
         observed = {}
+        held = {n: self.actions.decide(actions[idx, :n], s0.alt_km) for n, (idx, s0) in self.groups.items()}
         for _ in range(self.decision_steps):  # every episode is at the same step: they end together
             reward, inside, dispersion = np.zeros(E), np.zeros(E), np.zeros(E)
             for n, (idx, _) in self.groups.items():
                 team = self._team(n)
-                states[n] = team.sim.step(states[n], actions[idx, :n])
+                states[n] = team.sim.step(states[n], self.actions.moves(held[n], states[n].alt_km))
                 observed[n] = o1 = team.observer.flat(team.view.at(states[n]))  # the set layout: the last step's only
                 reward[idx], inside[idx], dispersion[idx] = team.reward(o1.team), o1.team.inside.mean(axis=-1), o1.team.dispersion
             self.stats.add(reward, inside[:, None], dispersion)

@@ -23,6 +23,7 @@ from typing import Callable, Protocol
 import numpy as np
 import torch
 
+from rlhab.actions import policy_actions
 from rlhab.errors import RlhabError
 from rlhab.observe import Observer
 from rlhab.rewards import reward_function
@@ -145,7 +146,8 @@ class CoverageVecEnv:
         self.sim, self.view = sim, ForecastView.of(sim)
         self.observer, self.reward = Observer(self.view, sim.profile), reward_function(sim.profile.reward)
         self.seed, self.n_envs, self.decision_steps = int(seed), int(n_envs), int(decision_steps)
-        self.n_agents, self.n_actions = sim.n_agents, 3
+        self.actions = policy_actions(sim.profile)  # qmix.action: what an action index means
+        self.n_agents, self.n_actions = sim.n_agents, self.actions.n
         self.obs_size, self.state_size = sim.profile.obs_size(), sim.profile.state_size()
         self.agent_names = [f"balloon_{i}" for i in range(self.n_agents)]
         self.replay_fields = coverage_replay_fields(self.n_agents)
@@ -161,8 +163,9 @@ class CoverageVecEnv:
     def step(self, actions: np.ndarray) -> VecStep:
         s0 = s1 = self.state
         reward = np.zeros(self.n_envs)
+        held = self.actions.decide(actions, s0.alt_km)  # the moves, or (qmix.action level) target altitudes
         for _ in range(self.decision_steps):  # every episode is at the same step: they end together
-            s1 = self.sim.step(s1, actions)
+            s1 = self.sim.step(s1, self.actions.moves(held, s1.alt_km))
             o1 = self.observer(self.view.at(s1))
             r1 = self.reward(o1.team)
             self.stats.add(r1, o1.team.inside, o1.team.dispersion)

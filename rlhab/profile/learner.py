@@ -6,7 +6,7 @@ from typing import Annotated, Callable
 
 from pydantic import AfterValidator, Field, ValidationInfo, field_validator, model_serializer
 
-from rlhab.choices import AGENT_NETS, DEMO_LOSSES, DEMONSTRATIONS, HYPER_ACTIVATIONS, MIXERS, STATE_NORMS, Registry
+from rlhab.choices import ACTIONS, AGENT_NETS, DEMO_LOSSES, DEMONSTRATIONS, HYPER_ACTIVATIONS, MIXERS, STATE_NORMS, Registry
 from rlhab.profile.base import _Section
 from rlhab.profile.limits import MAX_AGENTS, MAX_LAYER_WIDTH, STEPS_MAX
 
@@ -21,6 +21,8 @@ def _on(switch) -> bool:
 
 
 DEMO_KEYS = ("demonstrations", "demonstration_episodes", "demo_loss", "bc_pretrain_updates", "demo_margin", "demo_loss_weight", "dagger_rounds")
+ACTION_KEYS = ("action", "action_levels")
+QUIET_KEYS = DEMO_KEYS + ACTION_KEYS  # written only where they differ from their defaults: older profile.yaml files stay as they were
 
 
 class QMIXSection(_Section):
@@ -69,6 +71,8 @@ class QMIXSection(_Section):
     bc_pretrain_updates: int = Field(0, ge=0, le=10_000_000, description="behaviour-cloning updates before the first environment step: the margin loss alone on batches of demonstration rows")
     demo_margin: float = Field(0.8, gt=0.0, le=1000.0, description="the margin l(a_E, a) of every action a other than the demonstrated one (scaled Q units)")
     demo_loss_weight: float = Field(1.0, ge=0.0, le=1000.0, description="weight of the margin loss beside the TD loss")
+    action: named(ACTIONS) = Field("move", description="what the policy's action is (rlhab.actions): move (descend, maintain or ascend, held for the decision) or level (a target altitude steered to at every step, or hold)")
+    action_levels: int = Field(6, ge=2, le=64, description="action level: target altitudes evenly spanning the band (with a last action that holds)")
     dagger_rounds: int = Field(0, ge=0, le=64, description="DAgger rounds after the pre-training: the policy flies demonstration_episodes more episodes of the demonstration seed, the controller labels every decision, and bc_pretrain_updates more cloning updates run on all labelled rows")
 
     @field_validator("hidden_sizes")
@@ -110,12 +114,19 @@ class QMIXSection(_Section):
             raise ValueError("needs qmix.bc_pretrain_updates above 0 (each round clones the controller's labels with that many updates)")
         return v
 
+    @field_validator("action_levels")
+    @classmethod
+    def _levels(cls, v: int, info: ValidationInfo) -> int:
+        if v != cls.model_fields["action_levels"].default and info.data.get("action") != "level":
+            raise ValueError("needs qmix.action level (a move has no target altitudes)")
+        return v
+
     @model_serializer(mode="wrap")
     def _no_demonstrations(self, handler):
-        """The demonstration keys are written only where they differ from their defaults, so a run
-        without demonstrations writes the profile.yaml (and run.json config) it always did."""
+        """The demonstration and action keys are written only where they differ from their defaults,
+        so a run without them writes the profile.yaml (and run.json config) it always did."""
         data = handler(self)
-        for key in DEMO_KEYS:
+        for key in QUIET_KEYS:
             if key in data and data[key] == type(self).model_fields[key].default:
                 data.pop(key)
         return data
