@@ -120,6 +120,11 @@ class AlgorithmKind:
 
 
 @dataclass(frozen=True)
+class ActionKind:
+    targets: bool  # the action is a target altitude (qmix.action_levels of them), not the simulator's move
+
+
+@dataclass(frozen=True)
 class Switch:
     """A setting whose names are off, or one way of doing it (demonstrations: the controller of that name)."""
 
@@ -164,9 +169,9 @@ ALGORITHMS: Registry[AlgorithmKind] = Registry("algorithm", {
 DEMO_LOSSES: Registry[Switch] = Registry("demo_loss", {"none": Switch(False), "margin": Switch(True)})
 # what a learned policy's action means (`rlhab.actions` builds them): a move held for the decision (the paper's),
 # or a target altitude the balloon steers to at every simulator step, as greedy and lookahead do
-ACTIONS: Registry[str] = Registry("action", {
-    "move": "descend, maintain or ascend, held for the decision",
-    "level": "one of qmix.action_levels target altitudes, or hold the altitude the decision starts at",
+ACTIONS: Registry[ActionKind] = Registry("action", {
+    "move": ActionKind(targets=False),  # descend, maintain or ascend, held for the decision
+    "level": ActionKind(targets=True),  # one of qmix.action_levels target altitudes, or hold the altitude the decision starts at
 })  # fmt: skip
 
 

@@ -17,6 +17,7 @@ batches of VALUE_MEMORY_BYTES, never one candidate at a time. No random numbers 
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -38,6 +39,19 @@ class TeamValue(Protocol):
     fingerprint: str  # what it was loaded from (a checkpoint's sha256): resumed batches are keyed by it
 
     def __call__(self, obs: np.ndarray, state: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class ValueRun:
+    """What `baseline.lookahead.value` names: nothing (none), or a checked run's value
+    (`rlhab.jobs.value.load_value_run`); here, beside `TeamValue`, so a flight without one needs no torch."""
+
+    value: TeamValue | None = None
+    meta: dict = field(default_factory=dict)  # run.json's record of it: the run's path and best.pt's sha256
+
+    def controller_kwargs(self) -> dict:
+        """`make_controller`'s keyword arguments: the value, where there is one."""
+        return {} if self.value is None else {"value": self.value}
 
 
 def per_step_value(q_tot: np.ndarray, gamma: float, reward_scale: float, decision_steps: int) -> np.ndarray:

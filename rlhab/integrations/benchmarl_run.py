@@ -34,6 +34,7 @@ from benchmarl.experiment.callback import Callback
 from benchmarl.models.mlp import MlpConfig
 from torchrl.modules import MultiAgentMLP
 
+from rlhab.choices import ACTIONS
 from rlhab.errors import RlhabError, StoreError
 from rlhab.integrations import BENCHMARL_ALGORITHMS
 from rlhab.integrations.benchmarl import RlhabTask
@@ -264,9 +265,10 @@ def train_benchmarl(*, profile: Profile | str | None = None, algorithm: str, set
         check_algorithm(algorithm)
         parsed = parse_settings(algorithm, dict(settings or {}))  # refused before any work
         profile = load_profile(profile)
-        if profile.qmix.action != "move":  # the native TorchRL env's actions are the simulator's moves
+        if ACTIONS[profile.qmix.action].targets:  # the native TorchRL env's actions are the simulator's moves
+            moves = ACTIONS.either(lambda a: not a.targets)
             raise RlhabError(f"qmix.action {profile.qmix.action}: only rlhab's own QMIX (algorithm qmix) flies it; "
-                             f"algorithm {algorithm} flies moves (qmix.action move)", param="profile")  # fmt: skip
+                             f"algorithm {algorithm} flies moves (qmix.action {moves})", param="profile")  # fmt: skip
         seed = check_seed(profile.seed if seed is None else seed)
         steps, meta, restore = steps or profile.qmix.total_steps, None, None
         out_dir = check_out_dir(out_dir, "out_dir")

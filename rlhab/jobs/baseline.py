@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Callable
 
 from rlhab.controllers import make_controller
+from rlhab.controllers.value import ValueRun
 from rlhab.metrics import DEFAULT_GRID_KM, check_grid_km, episode_metrics, summarize_rows
 from rlhab.profile import DEFAULT_BATCH, MAX_BATCH, MAX_EPISODES, check_int, check_seed
 from rlhab.rollout import rollout
@@ -70,23 +71,10 @@ def run_baseline(
     return BaselineResult(run_dir=run_dir, rows=rows, summary=summarize_rows(rows), wall_s=wall_s)
 
 
-def _value_run(profile):
+def _value_run(profile) -> ValueRun:
     """`load_value_run`'s checked value; torch is imported only where the profile names a learned value."""
     if not profile.baseline.lookahead.valued():
-        return _NO_VALUE
+        return ValueRun()
     from rlhab.jobs.value import load_value_run
 
     return load_value_run(profile)
-
-
-class _NoValue:
-    """`ValueRun()` (baseline.lookahead.value: none) without importing torch."""
-
-    meta: dict = {}
-
-    @staticmethod
-    def controller_kwargs() -> dict:
-        return {}
-
-
-_NO_VALUE = _NoValue()

@@ -9,13 +9,13 @@ with one line naming `baseline.lookahead.value`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 from pydantic import BaseModel
 
+from rlhab.controllers.value import ValueRun
 from rlhab.errors import RlhabError, StoreError, shown
 from rlhab.layouts import layout_of
 from rlhab.marl.actor import is_actor_file
@@ -55,18 +55,6 @@ class QMIXTeamValue:
             q = self.agent(torch.as_tensor(np.asarray(obs, dtype=np.float32)))  # [B, A, n_actions]
             q_tot = self.mixer(q.max(dim=-1).values, torch.as_tensor(np.asarray(state, dtype=np.float32)))  # [B, 1]
         return q_tot[:, 0].double().numpy()
-
-
-@dataclass(frozen=True)
-class ValueRun:
-    """What `baseline.lookahead.value` names: nothing (none), or a checked run's value."""
-
-    value: QMIXTeamValue | None = None
-    meta: dict = field(default_factory=dict)  # run.json's record of it: the run's path and best.pt's sha256
-
-    def controller_kwargs(self) -> dict:
-        """`make_controller`'s keyword arguments: the value, where there is one."""
-        return {} if self.value is None else {"value": self.value}
 
 
 def _bad(path, why: str) -> RlhabError:

@@ -20,6 +20,10 @@ def _on(switch) -> bool:
     return switch.on
 
 
+def _targets(action) -> bool:
+    return action.targets
+
+
 DEMO_KEYS = ("demonstrations", "demonstration_episodes", "demo_loss", "bc_pretrain_updates", "demo_margin", "demo_loss_weight", "dagger_rounds")
 ACTION_KEYS = ("action", "action_levels")
 QUIET_KEYS = DEMO_KEYS + ACTION_KEYS  # written only where they differ from their defaults: older profile.yaml files stay as they were
@@ -117,8 +121,8 @@ class QMIXSection(_Section):
     @field_validator("action_levels")
     @classmethod
     def _levels(cls, v: int, info: ValidationInfo) -> int:
-        if v != cls.model_fields["action_levels"].default and info.data.get("action") != "level":
-            raise ValueError("needs qmix.action level (a move has no target altitudes)")
+        if v != cls.model_fields["action_levels"].default and not ACTIONS.holds(info.data.get("action"), _targets):
+            raise ValueError(f"needs qmix.action {ACTIONS.either(_targets)} (a move has no target altitudes)")
         return v
 
     @model_serializer(mode="wrap")
