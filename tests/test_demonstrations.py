@@ -194,15 +194,17 @@ def _agreement(tr: Trainer) -> float:
 
 def test_pretraining_on_greedy_demonstrations_makes_the_policy_fly_like_greedy(winds6):
     """4 greedy episodes (192 rows of 3 balloons), 900 behaviour-cloning updates of 64 rows (lr 3e-3,
-    128 x 128): the policy's greedy action is greedy's on more than 0.8 of the demonstrated
-    decisions (measured: 0.837; 0.280 before, chance being 1/3). The updates are no TD updates:
-    the learner's count stays 0, and the target networks copy the result."""
+    128 x 128): the policy's greedy action is greedy's on more than 0.7 of the demonstrated
+    decisions (measured: 0.837 on an AVX2 AMD EPYC, 0.792 on an AVX-512 one, whose float32
+    kernels train otherwise (docs/reproducibility.md, tier 3); 0.280 before, chance being 1/3).
+    The updates are no TD updates: the learner's count stays 0, and the target networks copy
+    the result."""
     sets = {**DEMO_SETS, "qmix.batch_size": 64, "qmix.hidden_sizes": [128, 128], "qmix.lr": 3e-3, "qmix.bc_pretrain_updates": 900}
     tr = _trainer(pins_profile(**sets), winds6)
     fly_demonstrations(tr)
     before = _agreement(tr)
     done = pretrain(tr, tr.cfg.bc_pretrain_updates)
-    assert before < 0.4 and _agreement(tr) > 0.8
+    assert before < 0.4 and _agreement(tr) > 0.7
     assert tr.learner.updates == 0 and done["pretrain_updates"] == 900 and done["pretrain_demo_margin"] < 0.8
     target, online = tr.learner.target_agent.state_dict(), tr.learner.agent.state_dict()
     assert all(torch.equal(target[k], online[k]) for k in online)

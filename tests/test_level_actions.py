@@ -4,15 +4,18 @@ to at every simulator step as greedy and the planner steer (rlhab.actions, docs/
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
+import torch
 from typer.testing import CliRunner
 
 from rlhab.actions import LevelActions, MoveActions, policy_actions
 from rlhab.cli.main import app
 from rlhab.controllers import make_controller
 from rlhab.controllers.greedy import action_toward
+from rlhab.errors import RlhabError
 from rlhab.jobs import run_evaluate, run_train
 from rlhab.marl.demos import _demo_env, fly_demonstrations
 from rlhab.marl.qmix import QMIXConfig, Trainer
@@ -110,6 +113,15 @@ def test_a_level_policy_trains_evaluates_and_records_its_action(winds6, tmp_path
     ev = run_evaluate(train_dir=run, episodes=2, seed=5, out_dir=tmp_path / "ev", winds=winds6).run_dir
     rows = load_run(ev).rows
     assert [r["episode"] for r in rows] == [0, 1] and all(0.0 <= r["group_twr"] <= 1.0 for r in rows)
+    # a checkpoint whose config was edited apart from its network (5 targets + hold = 6 actions, 5 outputs) is one error
+    edited = tmp_path / "edited"
+    shutil.copytree(run, edited)
+    sd = torch.load(edited / "checkpoints" / "best.pt", weights_only=True)
+    sd["config"]["action_levels"] = 5
+    torch.save(sd, edited / "checkpoints" / "best.pt")
+    with pytest.raises(RlhabError, match="qmix.action level gives 6 actions but its network has 5 outputs"):
+        run_evaluate(train_dir=edited, episodes=2, seed=5, out_dir=tmp_path / "ev2", winds=winds6)
+    assert not (tmp_path / "ev2").exists()
 
 
 @pytest.mark.parametrize(

@@ -125,6 +125,21 @@ def test_two_runs_of_one_controller_profile_and_seed_are_refused(pool):
         select_runs(pool[0], specs(pool, "base", "qmix", "qmix_eps2_5"))
 
 
+def test_two_evaluations_of_one_profile_and_seed_trained_otherwise_are_named_by_what_differs(pool, winds6):
+    """`rlhab report --runs` with two QMIX evaluations of one profile and seed whose trainings
+    differ in a setting: each becomes a controller named by it, the same name on both seeds, so
+    each pools over its seeds; the seed itself names nothing."""
+    store, runs = pool
+    p = tiny_profile(3, **{"qmix.lr": 0.001})
+    other = {s: make_run(store, winds6, p, untrained_qmix(p), "evaluate", seed=s) for s in (0, 1)}
+    base1 = make_run(store, winds6, tiny_profile(3), VoronoiController(tiny_profile(3)), "baseline", seed=1)
+    sel = select_runs(store, [*specs(pool, "base", "qmix", "qmix_seed1"), str(other[0]), str(other[1]), str(base1)])
+    lr = tiny_profile(3).qmix.lr
+    named = [f"qmix (qmix.lr={lr})", "qmix (qmix.lr=0.001)"]
+    assert sel.pooled and [(t.seed, t.controllers) for t in sel.teams] == [(0, ["baseline", *named]), (1, ["baseline", *named])]
+    assert sel.teams[0].runs["qmix (qmix.lr=0.001)"].dir == other[0] and sel.teams[1].runs[named[0]].dir == runs["qmix_seed1"]
+
+
 def test_runs_of_one_controller_with_other_seeds_are_pooled_one_team_per_seed(pool):
     sel = select_runs(pool[0], specs(pool, "base", "qmix", "qmix_seed1"))
     assert sel.pooled and [(t.seed, t.controllers) for t in sel.teams] == [(0, ["baseline", "qmix"]), (1, ["qmix"])]

@@ -81,6 +81,10 @@ def run_evaluate(
     sd = load_actor(ck_path) if actor else load_checkpoint(ck_path)
     policy = ActorPolicy(sd) if actor else QMIXPolicy.from_checkpoint(sd, device)
     check_policy_fits(policy, sd, trained, profile, train_dir)
+    actions = policy_actions(profile, sd["config"].get("action", "move"), sd["config"].get("action_levels"))
+    if actions.n != policy.spec["n_actions"]:  # a config edited apart from its network
+        raise RlhabError(f"train_dir {train_dir}: the checkpoint's qmix.action {actions.kind} gives {actions.n} actions but its network "
+                         f"has {policy.spec['n_actions']} outputs", param="train_dir")  # fmt: skip
     seed = check_seed(profile.seed if seed is None else seed)
     ck_sha256 = sha256_file(ck_path)
     command = {"profile_sha256": profile_digest(profile), "checkpoint_sha256": ck_sha256, "seed": seed, "episodes": episodes,
@@ -93,7 +97,6 @@ def run_evaluate(
     with owned_folder(run_dir, "evaluate", command, "out_dir"):
         t0 = time.perf_counter()
         observe = rollout_observation(sd["config"].get("agent_net", "mlp"), profile)
-        actions = policy_actions(profile, sd["config"].get("action", "move"), sd["config"].get("action_levels"))
         controller = QMIXController(policy, ck_sha256, int(sd["config"].get("decision_interval_steps", 1)), observe, actions)
         if actor:
             controller.name = sd["algorithm"]  # the report's name of the team's controller

@@ -17,7 +17,7 @@ per seed (`Team.seed`), `Selection.pooled` set; the report then pools the teams 
 from __future__ import annotations
 
 import shlex
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -175,8 +175,7 @@ def _set_args(profile: Profile) -> list[str]:
         return []
     out = []
     for key, _, value in profile_differences(named, profile, by_content=False):
-        text = yaml.safe_dump(value, default_flow_style=True).strip().removesuffix("...").strip()
-        out += ["--set", f"{key}={text}"]
+        out += ["--set", f"{key}={_setting_text(value)}"]
     return out
 
 
@@ -292,16 +291,44 @@ def _load_specs(store: Store, run_specs: list[str]) -> tuple[list[Run], list[Tra
         except StoreError as err:
             raise StoreError(f"run_specs {err}", param="run_specs") from None
         (trains if isinstance(run, TrainRun) else runs).append(run)
+    runs = _told_apart(runs)
     seen: dict[tuple, Run] = {}
     for run in runs:
         k = (run.kind, run.controller, *_team_key(run), run.meta.get("seed"))
         if k in seen:
             raise RlhabError(
                 f"run_specs: {seen[k].dir} and {run.dir} are both {run.kind} runs of {run.controller} for "
-                f"{k[2]} ({k[3]} agents) with seed {k[4]}: give one per controller, profile and seed", param="run_specs",
+                f"{k[2]} ({k[3]} agents) with seed {k[4]}, with the same settings: give one per controller, profile and seed",
+                param="run_specs",
             )
         seen[k] = run
     return runs, trains
+
+
+def _told_apart(runs: list[Run]) -> list[Run]:
+    """Runs of one kind, controller and team that come more than one to a seed (two QMIX
+    evaluations of one profile, trained with other settings) are named apart by the settings in
+    which they differ there, e.g. `qmix (qmix.lr=0.001)`: each is then a controller of its own,
+    named alike on every seed, so its seeds pool. Keys that differ only between seeds (the seed)
+    name nothing; runs whose settings are the same keep their name (and are refused)."""
+    groups: dict[tuple, list[Run]] = {}
+    for run in runs:
+        groups.setdefault((run.kind, run.controller, *_team_key(run)), []).append(run)
+    names: dict[int, str] = {}
+    for (_, controller, _, _), group in groups.items():
+        by_seed: dict[Any, list[dict]] = {}
+        settings = {id(r): {**_flat(r.profile.to_dict()), "checkpoint": r.meta.get("checkpoint")} for r in group}
+        for r in group:
+            by_seed.setdefault(r.meta.get("seed"), []).append(settings[id(r)])
+        keys = sorted({k for same_seed in by_seed.values() if len(same_seed) > 1 for k in set().union(*same_seed)
+                       if len({repr(f.get(k)) for f in same_seed}) > 1})  # fmt: skip
+        for r in group if keys else ():
+            names[id(r)] = f"{controller} ({', '.join(f'{k}={_setting_text(settings[id(r)].get(k))}' for k in keys)})"
+    return [replace(r, meta={**r.meta, "controller": names[id(r)]}) if id(r) in names else r for r in runs]
+
+
+def _setting_text(value: Any) -> str:
+    return yaml.safe_dump(value, default_flow_style=True).strip().removesuffix("...").strip()
 
 
 @dataclass(frozen=True)
