@@ -167,6 +167,9 @@ ALGORITHMS: Registry[AlgorithmKind] = Registry("algorithm", {
     **{name: AlgorithmKind(native=False) for name in ("mappo", "ippo", "masac", "isac", "qmix-benchmarl", "vdn-benchmarl", "iql-benchmarl")},
 })  # fmt: skip
 DEMO_LOSSES: Registry[Switch] = Registry("demo_loss", {"none": Switch(False), "margin": Switch(True)})
+# the winds the demonstrating controller plans on: the forecast (what every flown controller sees), or the truth
+# that moves the balloons (a privileged expert, possible in training only: the policy still observes the forecast)
+DEMO_WINDS: Registry[Switch] = Registry("demonstration_winds", {"forecast": Switch(False), "truth": Switch(True)})
 # what a learned policy's action means (`rlhab.actions` builds them): a move held for the decision (the paper's),
 # or a target altitude the balloon steers to at every simulator step, as greedy and lookahead do
 ACTIONS: Registry[ActionKind] = Registry("action", {

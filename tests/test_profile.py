@@ -55,8 +55,9 @@ RESOLVED_0_2_0 = {  # name: (profile_digest, sha256 of repr(model_dump()))
     "four_agents.yaml": ("2d28b2e10f0f757d6289ee27487693c1782747c611447a27aac5f5acb924cfda", "88270338549257b10cc4b3f90acfebc61a000620e347e85445034f5ec14773dd"),
     "new_mexico.yaml": ("e28d5e15c4d6dd5c2aaabdf40dee724b8fef8b06d42e17f099e71f77e382c91e", "efb70d9b2fa361d3620e30af216e20bbc7e05cef366d5a9aa8995d215a5b99a4"),
     "six_agents.yaml": ("9106d39876b4a9bd10d41e7a28b9d9e93dfe1c4577f6eaf5494570555f40beba", "58d4c6bdfc90019b788110f5dd4cf8267d49817d0b55a5b97db02f1775c7290a"),
-    # changed on purpose after 0.2.0: DAgger in target-altitude actions, no fine-tuning (CHANGELOG, Unreleased); 0.2.0's was 32dc8c8e...
-    "six_agents_learned.yaml": ("c10f62e1060248de67c830f99c796d537ee3d6c13de3a1818c45ef73e1248f96", "9cb7795f81534b3cca076da0dbd04711fac82f74a804160c5505a23857bedc1f"),
+    # changed on purpose after 0.2.0: DAgger in target-altitude actions from the planner on the truth winds, no fine-tuning
+    # (CHANGELOG, Unreleased); 0.2.0's was 32dc8c8e..., the forecast planner's c10f62e1...
+    "six_agents_learned.yaml": ("11767dfa498c22b65301d276368924c163d5df11ca01a23a5127e632ef625be9", "4e651b09d5ec1378f8ba3bf4312ec20d2c9663b38e4bec1464422aced78bdca8"),
 }  # fmt: skip
 
 

@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from pydantic import BaseModel
 
 from rlhab.controllers.value import ValueRun
 from rlhab.errors import RlhabError, StoreError, shown
@@ -22,6 +21,7 @@ from rlhab.marl.actor import is_actor_file
 from rlhab.jobs.evaluate import check_policy_fits
 from rlhab.marl.policy import QMIXPolicy, load_checkpoint
 from rlhab.marl.qmix import QLearner, QMIXConfig, set_torch_threads
+from rlhab.profile.base import flat_settings
 from rlhab.runs import existing_checkpoint, load_train_run, read_profile
 from rlhab.store import sha256_file
 
@@ -105,14 +105,5 @@ def profile_differences(trained, profile) -> list[tuple[str, object, object]]:
     """(key, trained's, profile's) of the SAME_SECTIONS keys that differ, and of the Lloyd
     iterations, which place the waypoint layout's waypoints."""
     keys = [*SAME_SECTIONS, *(["baseline.lloyd_iterations"] if profile.observation.kind == "waypoint" else [])]
-    a, b = _flat({k: trained.value(k) for k in keys}), _flat({k: profile.value(k) for k in keys})
+    a, b = flat_settings({k: trained.value(k) for k in keys}), flat_settings({k: profile.value(k) for k in keys})
     return [(k, a.get(k), b.get(k)) for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
-
-
-def _flat(data, prefix: str = "") -> dict:
-    """Dotted key -> setting of the sections in `data` (every field, default or not, by its value)."""
-    if isinstance(data, dict):
-        return {k: v for key, sub in data.items() for k, v in _flat(sub, f"{prefix}{key}.").items()}
-    if isinstance(data, BaseModel):
-        return _flat({name: getattr(data, name) for name in type(data).model_fields}, prefix)
-    return {prefix[:-1]: data}

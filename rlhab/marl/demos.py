@@ -5,8 +5,10 @@ lookahead, with the profile's `baseline:` settings) flies `demonstration_episode
 at once, of the run's demonstration seed DEMO_SEED_OFFSET + seed: episodes of the training
 distribution (the same winds, start sampler and noise) apart from the trainer's own episodes
 (TRAIN_SEED_OFFSET + seed), its evaluation episodes (EVAL_SEED_OFFSET + seed) and the episodes
-`rlhab baseline/evaluate --seed S` fly. They are flown in the trainer's own environment adaptor,
-so their replay rows are the trainer's: one row per decision, the controller's action at the
+`rlhab baseline/evaluate --seed S` fly. With `demonstration_winds: truth` the controller plans on
+the truth winds (a privileged expert; the rows' observations are the forecast's as always). They
+are flown in the trainer's own environment adaptor, so their replay rows are the trainer's: one
+row per decision, the controller's action at the
 decision's first step held for `decision_interval_steps` steps, as a policy's is (the controller
 is asked once a decision; the profile refuses controller intervals that are not a multiple of
 it). The rows are marked in the replay's `demo` column and kept for the whole run: the ring
@@ -34,11 +36,12 @@ their actions are the controller's, not the ones flown, so a TD target on them w
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 import torch
 
-from rlhab.choices import DEMO_LOSSES
+from rlhab.choices import DEMO_LOSSES, DEMO_WINDS
 from rlhab.controllers import make_controller
 from rlhab.errors import RlhabError
 from rlhab.marl.numerics import flush_denormals
@@ -74,15 +77,21 @@ def demo_diagnostics(trainer) -> dict:
     return {MARGIN_COLUMN: float(np.mean(margins)) if margins else None}
 
 
-def _teams(env):
-    """(team size, episodes, forecast view, profile) of each team of a coverage env (the set
-    layout's sizes each have theirs)."""
+def _teams(env, truth: bool = False):
+    """(team size, episodes, view, profile) of each team of a coverage env (the set layout's sizes
+    each have theirs). The view is the forecast-only one, or where `truth` (`qmix.demonstration_winds:
+    truth`) the same view with the truth winds in the forecast's place: a privileged expert's, for
+    labels only; the policy's observation is built from the forecast as always."""
     if hasattr(env, "groups"):
         for n, (idx, state) in env.groups.items():
             team = env.teams[n]
-            yield n, idx, team.view.at(state), team.sim.profile
+            yield n, idx, _seen(team.view, team.sim, truth).at(state), team.sim.profile
     else:
-        yield env.n_agents, slice(None), env.view.at(env.state), env.sim.profile
+        yield env.n_agents, slice(None), _seen(env.view, env.sim, truth).at(env.state), env.sim.profile
+
+
+def _seen(view, sim, truth: bool):
+    return replace(view, forecast=sim.winds.truth) if truth else view
 
 
 def _labelled_flight(trainer, env, controller: str, policy_flies: bool):
@@ -91,14 +100,15 @@ def _labelled_flight(trainer, env, controller: str, policy_flies: bool):
     Returns the replay rows, each with the controller's action as `action`, the finished
     episodes' stats and the share of present balloons' decisions where the two agreed."""
     cfg, controllers = trainer.cfg, {}
+    truth = DEMO_WINDS.entry(cfg.demonstration_winds).on
     rows, finished, agree, asked = [], [], 0, 0
     for _ in range(_sim(trainer).steps // cfg.decision_interval_steps):
         labels = np.zeros((env.n_envs, env.n_agents), dtype=np.int64)  # a set layout's absent balloons: 0, never learned from
         policy = trainer.learner.greedy(env.obs) if policy_flies else None
-        for n, idx, view, profile in _teams(env):
+        for n, idx, view, profile in _teams(env, truth):
             if n not in controllers:
                 controllers[n] = make_controller(controller, profile)
-                controllers[n].reset(view, None)  # greedy and lookahead read the forecast-only view alone
+                controllers[n].reset(view, None)  # greedy and lookahead read the view alone (forecast-only unless `truth`)
             move = controllers[n].act(view, None)  # the decision's first step; held for the decision
             # qmix.action level: the action nearest the controller's target altitude (a move: the move)
             labels[idx, :n] = env.actions.label(controllers[n].extras().get("target_altitude_km"), view.alt_km, move)
@@ -141,7 +151,8 @@ def fly_demonstrations(trainer, env=None) -> dict:
     for r in flown:
         trainer.replay.add(r)
     kept = trainer.replay.keep()
-    return {"controller": cfg.demonstrations, "episodes": cfg.demonstration_episodes, "seed": DEMO_SEED_OFFSET + cfg.seed,
+    winds = {"winds": cfg.demonstration_winds} if DEMO_WINDS.entry(cfg.demonstration_winds).on else {}  # the default is not written
+    return {"controller": cfg.demonstrations, **winds, "episodes": cfg.demonstration_episodes, "seed": DEMO_SEED_OFFSET + cfg.seed,
             "transitions": kept, "group_twr": float(np.mean([f["group_twr"] for f in finished])),
             "fly_wall_s": round(time.perf_counter() - t0, 2)}  # fmt: skip
 

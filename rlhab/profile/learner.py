@@ -6,7 +6,7 @@ from typing import Annotated, Callable
 
 from pydantic import AfterValidator, Field, ValidationInfo, field_validator, model_serializer
 
-from rlhab.choices import ACTIONS, AGENT_NETS, DEMO_LOSSES, DEMONSTRATIONS, HYPER_ACTIVATIONS, MIXERS, STATE_NORMS, Registry
+from rlhab.choices import ACTIONS, AGENT_NETS, DEMO_LOSSES, DEMO_WINDS, DEMONSTRATIONS, HYPER_ACTIVATIONS, MIXERS, STATE_NORMS, Registry
 from rlhab.profile.base import _Section
 from rlhab.profile.limits import MAX_AGENTS, MAX_LAYER_WIDTH, STEPS_MAX
 
@@ -24,7 +24,8 @@ def _targets(action) -> bool:
     return action.targets
 
 
-DEMO_KEYS = ("demonstrations", "demonstration_episodes", "demo_loss", "bc_pretrain_updates", "demo_margin", "demo_loss_weight", "dagger_rounds")
+DEMO_KEYS = ("demonstrations", "demonstration_episodes", "demo_loss", "bc_pretrain_updates", "demo_margin", "demo_loss_weight", "dagger_rounds",
+             "demonstration_winds")  # fmt: skip
 ACTION_KEYS = ("action", "action_levels")
 QUIET_KEYS = DEMO_KEYS + ACTION_KEYS  # written only where they differ from their defaults: older profile.yaml files stay as they were
 
@@ -70,6 +71,7 @@ class QMIXSection(_Section):
     log_interval_steps: int = Field(10_000, ge=1, le=STEPS_MAX, description="environment steps between metrics.csv rows")
     # learning from a controller (docs/demonstrations.md); at their defaults they are not written, so profile.yaml stays as it was
     demonstrations: named(DEMONSTRATIONS) = Field("none", description="the controller that flies episodes of the training seed into the replay before training: none, greedy or lookahead")
+    demonstration_winds: named(DEMO_WINDS) = Field("forecast", description="the winds the demonstrating controller plans on: forecast (what every flown controller sees) or truth (the winds that move the balloons: a privileged expert for training; the policy still observes the forecast)")
     demonstration_episodes: int = Field(64, ge=1, le=65_536, description="episodes the demonstrating controller flies (all at once), kept in the replay for the whole run")
     demo_loss: named(DEMO_LOSSES) = Field("none", description="none, or margin: DQfD's large-margin loss on demonstration rows, per agent on its utilities before mixing")
     bc_pretrain_updates: int = Field(0, ge=0, le=10_000_000, description="behaviour-cloning updates before the first environment step: the margin loss alone on batches of demonstration rows")
@@ -96,7 +98,7 @@ class QMIXSection(_Section):
             raise ValueError(f"needs qmix.mixer {MIXERS.either(hyper)} (mixer {mixer} has no hypernetworks)")
         return v
 
-    @field_validator("demonstration_episodes", "demo_loss", "bc_pretrain_updates")
+    @field_validator("demonstration_episodes", "demonstration_winds", "demo_loss", "bc_pretrain_updates")
     @classmethod
     def _demonstrated(cls, v, info: ValidationInfo):
         if v != cls.model_fields[info.field_name].default and not DEMONSTRATIONS.holds(info.data.get("demonstrations"), _on):

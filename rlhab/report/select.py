@@ -317,7 +317,7 @@ def _told_apart(runs: list[Run]) -> list[Run]:
     names: dict[int, str] = {}
     for (_, controller, _, _), group in groups.items():
         by_seed: dict[Any, list[dict]] = {}
-        settings = {id(r): {**_flat(r.profile.to_dict()), "checkpoint": r.meta.get("checkpoint")} for r in group}
+        settings = {id(r): {**r.profile.settings(), "checkpoint": r.meta.get("checkpoint")} for r in group}
         for r in group:
             by_seed.setdefault(r.meta.get("seed"), []).append(settings[id(r)])
         keys = sorted({k for same_seed in by_seed.values() if len(same_seed) > 1 for k in set().union(*same_seed)
