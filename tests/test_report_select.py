@@ -182,3 +182,12 @@ def test_the_baseline_command_names_a_controller_only_when_it_is_not_the_profile
     assert DEFAULT_BASELINE_CONTROLLER == Profile().baseline.controller
     assert "--controller" not in baseline_command(run)
     assert baseline_command(run, "lookahead").strip("`").endswith("--controller lookahead")
+
+
+def test_a_controller_named_apart_keeps_its_settings_in_figures_wrapped():
+    from rlhab.report.labels import controller_label, controller_name
+
+    assert controller_name("qmix (qmix.lr=0.001)") == "QMIX (qmix.lr=0.001)" and controller_name("mappo") == "mappo"
+    # a figure's row label: wrapped at spaces, a settings key kept whole
+    assert controller_label("qmix (qmix.demonstration_winds=forecast)") == "QMIX\n(qmix.demonstration_winds=forecast)"
+    assert controller_label("baseline") == "Baseline"

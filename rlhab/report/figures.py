@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import functools
 import io
+import textwrap
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from rlhab.geometry.voronoi import lloyd_relaxation
 from rlhab.regions import CircleRegion, Region, as_region
-from rlhab.report.labels import METRICS, TEAM_MARKERS, controller_color, controller_name
+from rlhab.report.labels import METRICS, TEAM_MARKERS, controller_color, controller_label, controller_name
 
 _RC = {
     "svg.hashsalt": "rlhab-report",
@@ -198,6 +199,7 @@ class Level:
     values: dict[str, float] = field(default_factory=dict)
 
 
+LEGEND_WIDTH = 44  # characters a learning-curve legend line holds before it wraps
 LEVEL_STYLES = {"baseline": ":", "lookahead": "-."}  # greedy dotted, the planner dash-dotted
 
 
@@ -214,8 +216,9 @@ def _label_learning_panels(axes, legend: bool) -> None:
         ax.set_ylabel(label)
         ax.grid(True, lw=0.4, alpha=0.5)
     axes[-1].set_xlabel("environment steps (millions)")
-    if legend:
-        axes[0].legend(loc="best")
+    if legend:  # long labels (a team, a controller named by its settings, what the line is) wrapped, so the panels keep their width
+        handles, labels = axes[0].get_legend_handles_labels()
+        axes[0].legend(handles, [textwrap.fill(text, LEGEND_WIDTH, break_long_words=False) for text in labels], loc="best")
 
 
 @_styled
@@ -324,7 +327,7 @@ def trajectories_heatmaps(rows: list[tuple[str, list[EpisodeView]]], region: Reg
             if c:
                 ax.set_ylabel("")
             else:
-                ax.set_ylabel(f"{controller_name(controller)}\nnorth (km)")
+                ax.set_ylabel(f"{controller_label(controller)}\nnorth (km)")
             if r < len(rows) - 1:
                 ax.set_xlabel("")
     if img is not None:

@@ -6,6 +6,7 @@ for areas); figures and the printed table show every share in percent so axes co
 
 from __future__ import annotations
 
+import textwrap
 from dataclasses import dataclass
 
 from rlhab.choices import CONTROLLER_KINDS, recorded_name
@@ -47,7 +48,16 @@ TEAM_MARKERS = ("o", "^", "s", "D", "v", "P", "X", "*", "h", "<", ">")
 
 
 def controller_name(controller: str) -> str:
-    return CONTROLLER_NAMES.get(controller, controller)
+    """The display name; a controller the report named apart by its settings keeps them:
+    `qmix (qmix.lr=0.001)` -> `QMIX (qmix.lr=0.001)`."""
+    base, sep, settings = controller.partition(" (")
+    return CONTROLLER_NAMES.get(base, base) + sep + settings
+
+
+def controller_label(controller: str, width: int = 24) -> str:
+    """The display name wrapped at spaces into lines of about `width` characters (a settings key
+    stays whole), for a figure's axis label."""
+    return "\n".join(textwrap.wrap(controller_name(controller), width, break_long_words=False, break_on_hyphens=False))
 
 
 def controller_color(controller: str, order: list[str] | None = None) -> str:
