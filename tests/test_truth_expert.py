@@ -15,6 +15,7 @@ from rlhab.marl.demos import _demo_env, fly_demonstrations
 from rlhab.marl.qmix import QMIXConfig, Trainer
 from rlhab.marl.set_vec import coverage_vec_env
 from rlhab.marl.vec import DEMO_SEED_OFFSET, TRAIN_SEED_OFFSET
+from rlhab.profile import load_profile
 from rlhab.sim import Simulator
 from rlhab.views import ForecastView
 from tiny import pins_profile
@@ -63,8 +64,6 @@ def test_truth_winds_without_demonstrations_are_refused(embedded_home, tmp_path)
 def test_the_default_is_written_nowhere_but_is_a_setting():
     """At its default the key stays out of profile.yaml (runs are what they were), while
     `Profile.settings()` (what the report names runs apart by) holds it."""
-    from rlhab.profile import load_profile
-
     default, truth = load_profile("six_agents.yaml"), load_profile("six_agents_learned.yaml")
     assert "demonstration_winds" not in default.to_dict()["qmix"] and default.settings()["qmix.demonstration_winds"] == "forecast"
     assert truth.to_dict()["qmix"]["demonstration_winds"] == "truth" and truth.settings()["qmix.demonstration_winds"] == "truth"

@@ -316,6 +316,8 @@ def _told_apart(runs: list[Run]) -> list[Run]:
         groups.setdefault((run.kind, run.controller, *_team_key(run)), []).append(run)
     names: dict[int, str] = {}
     for (_, controller, _, _), group in groups.items():
+        if len({r.meta.get("seed") for r in group}) == len(group):
+            continue  # one run a seed: nothing to tell apart
         by_seed: dict[Any, list[dict]] = {}
         settings = {id(r): {**r.profile.settings(), "checkpoint": r.meta.get("checkpoint")} for r in group}
         for r in group:
